@@ -1,0 +1,46 @@
+# oostraj-bench: the two set-up commands are `make demo` and `make test`.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+DEMO    := runs/demo
+export OOSTRAJ_HOME ?= $(CURDIR)/runs/cache
+
+.PHONY: demo test bench leaderboard clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# Generate the mini task, evaluate the baselines, print the board.
+demo: $(STAMP)
+	rm -rf $(DEMO)/results
+	$(BIN)/oostraj tasks
+	$(BIN)/oostraj generate synth-urban-static-mini --out $(DEMO)/data --overwrite
+	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
+		--model baselines.geometric:HomographyCV
+	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
+		--model baselines.constant:SensorConstant
+	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md
+	cat $(DEMO)/leaderboard.md
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run.py
+
+# Regenerate the published board: synth-urban-static-v1 with every baseline.
+leaderboard: $(STAMP)
+	$(BIN)/oostraj generate synth-urban-static-v1 --workers 2 --out runs/v1 --overwrite
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.geometric:HomographyCV
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.constant:SensorConstant
+	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md
+
+clean:
+	rm -rf runs $(VENV)

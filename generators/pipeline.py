@@ -1,0 +1,222 @@
+"""The generation pipeline: scenes -> camera, visibility, sensor noise -> one dataset on disk.
+
+Each scene is an independent SUMO simulation with its own seed, so scenes of different splits
+never share frames. Scenes run in worker processes (libsumo allows one simulation per process)
+and are assembled in scene order, so the dataset's bytes do not depend on the number of workers.
+The dataset directory is written atomically: a failed run leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from oostraj_bench import __version__
+from oostraj_bench.camera import box_corners, project_boxes
+from oostraj_bench.config import from_dict, require, to_dict
+from oostraj_bench.errors import ConfigError, GenerationError, OostrajError
+from oostraj_bench.noise import GpsNoiseConfig, simulate_gps
+from oostraj_bench.progress import progress_bar
+from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
+from oostraj_bench.storage import Dataset, write_dataset
+from oostraj_bench.tasks import window_spec
+
+from generators.camera_rig import StaticCameraConfig, place_static_camera
+from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
+from generators.visibility import VisibilityConfig, visibility
+
+SPLIT_NAMES = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class TaskSection:
+    """The ``[task]`` table: name, seed, number of scenes and split fractions (train, val, test)."""
+
+    name: str
+    seed: int = 0
+    n_scenes: int = 10
+    split_fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
+    source: str = "sumo"
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        require(self.n_scenes >= 3, "task.n_scenes", "an integer >= 3 (one scene per split at least)", self.n_scenes)
+        require(0 <= self.seed < 2**31 - 1, "task.seed", "an integer in [0, 2**31 - 1)", self.seed)
+        f = self.split_fractions
+        require(len(f) == 3 and all(x > 0 for x in f), "task.split_fractions", "three fractions > 0 (train, val, test)", f)
+        require(self.source == "sumo", "task.source", "'sumo'", self.source)
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """A parsed, validated synthetic-task config."""
+
+    task: TaskSection
+    sumo: SumoGridConfig
+    camera: StaticCameraConfig
+    visibility: VisibilityConfig
+    gps: GpsNoiseConfig
+
+
+def parse_config(config: dict[str, Any]) -> GenerationConfig:
+    """Validate a task config dict (parsed TOML); unknown tables or keys name themselves."""
+    known = {"task", "sumo", "camera", "visibility", "noise", "windows"}
+    unknown = sorted(set(config) - known)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown table (expected one of: {', '.join(sorted(known))})")
+    if "task" not in config:
+        raise ConfigError("task: the [task] table is required")
+    noise = config.get("noise", {})
+    if not isinstance(noise, dict) or set(noise) - {"gps"}:
+        raise ConfigError(f"noise.{sorted(set(noise) - {'gps'})[0] if isinstance(noise, dict) else ''}: unknown table (expected: gps)")
+    window_spec(config)
+    return GenerationConfig(
+        task=from_dict(TaskSection, config["task"], "task"),
+        sumo=SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
+        camera=from_dict(StaticCameraConfig, config.get("camera", {}), "camera"),
+        visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
+        gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
+    )
+
+
+def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, Any]:
+    """The full config with every default filled in, as stored in ``dataset.json``."""
+    return {
+        "task": to_dict(cfg.task), "sumo": to_dict(cfg.sumo), "camera": to_dict(cfg.camera),
+        "visibility": to_dict(cfg.visibility), "noise": {"gps": to_dict(cfg.gps)},
+        "windows": to_dict(window_spec(raw)),
+    }
+
+
+def scene_seed(task_seed: int, index: int) -> int:
+    """The simulator seed of scene ``index``: distinct per scene, stable across runs."""
+    return int(np.random.SeedSequence([task_seed, index]).generate_state(1)[0] % (2**31 - 1))
+
+
+def split_scenes(scene_ids: list[str], fractions: tuple[float, ...]) -> dict[str, list[str]]:
+    """Assign scenes to train/val/test in order by fractions, at least one scene per split."""
+    n = len(scene_ids)
+    f = np.asarray(fractions, dtype=np.float64) / np.sum(fractions)
+    n_val = max(1, int(round(f[1] * n)))
+    n_test = max(1, int(round(f[2] * n)))
+    n_train = n - n_val - n_test
+    if n_train < 1:
+        raise ConfigError(f"task.n_scenes: {n} scenes cannot fill three splits with fractions {tuple(fractions)}")
+    return {"train": scene_ids[:n_train], "val": scene_ids[n_train:n_train + n_val],
+            "test": scene_ids[n_train + n_val:]}
+
+
+def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
+    """Camera, boxes, visibility and GPS for one recorded scene, as schema columns."""
+    rng = np.random.default_rng(seed)
+    cam = place_static_camera(rec.junctions, cfg.camera, rng)
+    dt = cfg.sumo.step_s
+    a = rec.row_agent
+    corners = box_corners(rec.x, rec.y, rec.heading, rec.length[a], rec.width[a], rec.height[a])
+    box, depth = project_boxes(corners, cam.K, cam.R, cam.t)
+    in_image, visible, occ = visibility(box, depth, rec.row_frame, cam.width, cam.height, cfg.visibility)
+    t = rec.row_frame.astype(np.float64) * dt
+    sensor = np.empty((len(a), 2))
+    nearest = np.empty((len(a), 2))
+    bounds = np.flatnonzero(np.diff(a)) + 1
+    starts = np.concatenate([[0], bounds])
+    ends = np.concatenate([bounds, [len(a)]])
+    xy = np.stack([rec.x, rec.y], axis=-1)
+    for i0, i1 in zip(starts, ends):  # one noise draw per agent (rows are sorted by agent, frame)
+        agent_rng = np.random.default_rng([seed, int(a[i0])])
+        sensor[i0:i1], nearest[i0:i1] = simulate_gps(t[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
+    ids = rec.agent_id
+    tracks = {
+        "scene_id": np.full(len(a), scene_id, dtype=object), "agent_id": ids[a], "frame": rec.row_frame,
+        "t": t, "world_x": rec.x, "world_y": rec.y, "heading": rec.heading,
+        "sensor_x": sensor[:, 0], "sensor_y": sensor[:, 1],
+        "sensor_nearest_x": nearest[:, 0], "sensor_nearest_y": nearest[:, 1],
+        "box_x": box[:, 0], "box_y": box[:, 1], "box_w": box[:, 2], "box_h": box[:, 3],
+        "visible": visible, "in_image": in_image, "occlusion": occ,
+    }
+    agents = {"scene_id": np.full(len(ids), scene_id, dtype=object), "agent_id": ids, "type": rec.agent_type,
+              "length": rec.length, "width": rec.width, "height": rec.height}
+    K = cam.K
+    camera = {"scene_id": np.array([scene_id], dtype=object), "frame": np.array([-1]),
+              "fx": [K[0, 0]], "fy": [K[1, 1]], "cx": [K[0, 2]], "cy": [K[1, 2]],
+              "width": [cam.width], "height": [cam.height]}
+    for k, name in enumerate(CAMERA_ROTATION):
+        camera[name] = [cam.R.flat[k]]
+    for k in range(3):
+        camera[f"t{k + 1}"] = [cam.t[k]]
+    return {"agents": agents, "tracks": tracks, "cameras": {k: np.asarray(v) for k, v in camera.items()}}
+
+
+def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], str]:
+    """Simulate and annotate scene ``index``; returns its tables and the SUMO version."""
+    seed = scene_seed(cfg.task.seed, index)
+    scene_id = f"s{index:04d}"
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"oostraj-{scene_id}-") as tmp:
+            files = build_scenario(cfg.sumo, seed, Path(tmp))
+            rec = record(files, cfg.sumo, seed)
+    except OostrajError as exc:
+        raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
+    cols = scene_tables(rec, cfg, scene_id, seed)
+    return {k: table_from_columns(k, v) for k, v in cols.items()}, rec.sumo_version
+
+
+def _run_scene_job(args: tuple[GenerationConfig, int]):
+    return run_scene(*args)
+
+
+def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool = True, overwrite: bool = False) -> str:
+    """Generate the dataset of a synthetic task config into ``out``; return its content hash.
+
+    Args:
+        config: the parsed task TOML (see ``generators/configs``).
+        out: the dataset directory to create (atomically).
+        workers: worker processes; the result does not depend on it.
+        progress: show a progress bar on stderr.
+        overwrite: replace an existing dataset at ``out``.
+    """
+    cfg = parse_config(config)
+    if workers < 1:
+        raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
+    if Path(out).exists() and not overwrite:
+        raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
+    n = cfg.task.n_scenes
+    jobs = [(cfg, i) for i in range(n)]
+    results: list[tuple[dict[str, pa.Table], str] | None] = [None] * n
+    bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
+    try:
+        if workers == 1:
+            for i, job in enumerate(jobs):
+                results[i] = _run_scene_job(job)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context("spawn")) as ex:
+                futs = {ex.submit(_run_scene_job, job): job[1] for job in jobs}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+    tables = {k: pa.concat_tables([r[0][k] for r in results]) for k in ("agents", "tracks", "cameras")}
+    scene_ids = [f"s{i:04d}" for i in range(n)]
+    meta = DatasetMeta(
+        name=cfg.task.name,
+        source="sumo",
+        source_version=results[0][1],
+        hz=1.0 / cfg.sumo.step_s,
+        splits=split_scenes(scene_ids, cfg.task.split_fractions),
+        config=normalized_config(cfg, config),
+        noise={"gps": to_dict(cfg.gps)},
+        camera_mode="static",
+        created_with=f"oostraj-bench {__version__}",
+        extra={"image_size": [cfg.camera.width, cfg.camera.height]},
+    )
+    ds = Dataset(meta=meta, agents=tables["agents"], tracks=tables["tracks"], cameras=tables["cameras"])
+    return write_dataset(out, ds, overwrite=overwrite)

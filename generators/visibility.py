@@ -1,0 +1,105 @@
+"""What the camera sees: field of view, range, and occlusion by nearer agents' boxes.
+
+An agent is *in the image* when its true box centre lies inside the image. Its *occlusion* is
+the fraction of a grid of sample points over its box (clipped to the image) that falls inside
+the box of a nearer agent. It is *visible* when in the image, no farther than ``max_range_m``
+and less than ``max_occlusion`` occluded. Vectorised over frames: rows are grouped into a
+padded (frames, agents) layout and processed in chunks of frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from oostraj_bench.camera import box_centers
+from oostraj_bench.config import require
+
+
+@dataclass(frozen=True)
+class VisibilityConfig:
+    """Visibility thresholds: range in metres, occlusion as a fraction, grid points per box side."""
+
+    max_range_m: float = 50.0
+    max_occlusion: float = 0.5
+    grid: int = 5
+
+    def __post_init__(self) -> None:
+        require(self.max_range_m > 0, "visibility.max_range_m", "a range > 0 m", self.max_range_m)
+        require(0 < self.max_occlusion <= 1, "visibility.max_occlusion", "a fraction in (0, 1]", self.max_occlusion)
+        require(2 <= self.grid <= 16, "visibility.grid", "an integer in [2, 16]", self.grid)
+
+
+def _padded(frame: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of ``sel`` grouped by frame into a (G, n_max) array (-1 = empty), and the frames."""
+    rows = np.flatnonzero(sel)
+    order = rows[np.argsort(frame[rows], kind="stable")]
+    f = frame[order]
+    uniq, start, count = np.unique(f, return_index=True, return_counts=True)
+    n_max = int(count.max()) if count.size else 0
+    slot = np.arange(len(order)) - np.repeat(start, count)
+    grid = np.full((len(uniq), n_max), -1, dtype=np.int64)
+    grid[np.repeat(np.arange(len(uniq)), count), slot] = order
+    return grid, uniq
+
+
+def occlusion_fraction(
+    box: np.ndarray, depth: np.ndarray, frame: np.ndarray, width: int, height: int, grid: int = 5,
+    chunk: int = 128,
+) -> np.ndarray:
+    """(M,) occluded fraction of each row's box; NaN where the box misses the image or is NaN.
+
+    Args:
+        box: (M, 4) boxes ``[x_min, y_min, w, h]`` px (NaN behind the camera).
+        depth: (M,) camera depth of each box, metres (smaller = nearer).
+        frame: (M,) frame index of each row; only rows of the same frame occlude each other.
+        width, height: image size, px.
+        grid: sample points per box side.
+    """
+    M = len(box)
+    out = np.full(M, np.nan, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        x0 = np.clip(box[:, 0], 0, width)
+        y0 = np.clip(box[:, 1], 0, height)
+        x1 = np.clip(box[:, 0] + box[:, 2], 0, width)
+        y1 = np.clip(box[:, 1] + box[:, 3], 0, height)
+        onimg = np.isfinite(box).all(axis=1) & (x1 > x0) & (y1 > y0)
+    if not onimg.any():
+        return out
+    g, _ = _padded(frame, onimg)
+    u = (np.arange(grid) + 0.5) / grid
+    n_max = g.shape[1]
+    chunk = max(1, min(chunk, int(2e7 // max(1, n_max * n_max * grid * grid))))
+    for c0 in range(0, len(g), chunk):
+        idx = g[c0:c0 + chunk]                       # (C, n)
+        valid = idx >= 0
+        j = np.where(valid, idx, 0)
+        bx0, by0, bx1, by1, d = x0[j], y0[j], x1[j], y1[j], np.where(valid, depth[j], np.inf)
+        px = bx0[..., None, None] + (bx1 - bx0)[..., None, None] * u[None, None, :, None]   # (C, n, g, 1)
+        py = by0[..., None, None] + (by1 - by0)[..., None, None] * u[None, None, None, :]   # (C, n, 1, g)
+        px = np.broadcast_to(px, px.shape[:2] + (grid, grid)).reshape(px.shape[0], px.shape[1], -1)
+        py = np.broadcast_to(py, py.shape[:2] + (grid, grid)).reshape(py.shape[0], py.shape[1], -1)
+        # inside[c, i, p, k]: sample p of agent i lies in the box of agent k, which is nearer.
+        nearer = (d[:, None, :] < d[:, :, None]) & valid[:, None, :]                        # (C, i, k)
+        inside = (
+            (px[..., None] >= bx0[:, None, None, :]) & (px[..., None] <= bx1[:, None, None, :])
+            & (py[..., None] >= by0[:, None, None, :]) & (py[..., None] <= by1[:, None, None, :])
+        )
+        covered = (inside & nearer[:, :, None, :]).any(axis=-1).mean(axis=-1)              # (C, i)
+        out[idx[valid]] = covered[valid]
+    return out
+
+
+def visibility(
+    box: np.ndarray, depth: np.ndarray, frame: np.ndarray, width: int, height: int, cfg: VisibilityConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(in_image, visible, occlusion)`` for rows (M,) of boxes (M, 4) px and depths (M,) m."""
+    c = box_centers(box)
+    with np.errstate(invalid="ignore"):
+        in_image = np.isfinite(box).all(axis=1) & (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
+    occ = occlusion_fraction(box, depth, frame, width, height, cfg.grid)
+    with np.errstate(invalid="ignore"):
+        visible = in_image & (depth <= cfg.max_range_m) & (np.nan_to_num(occ, nan=1.0) < cfg.max_occlusion)
+    occ = np.where(in_image, occ, np.nan)
+    return in_image, visible, occ.astype(np.float32)

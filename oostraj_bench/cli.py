@@ -1,0 +1,131 @@
+"""The ``oostraj`` command line: tasks, generate, evaluate, leaderboard.
+
+Every user error is printed as one line ``oostraj: error: ...`` on stderr with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from oostraj_bench.errors import ConfigError, OostrajError
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from oostraj_bench.tasks import default_registry
+
+    reg = default_registry()
+    width = max(len(i) for i in reg.ids())
+    for tid in reg.ids():
+        print(f"{tid:<{width}}  {reg.get(tid).summary}")
+    return 0
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from oostraj_bench.config import load_config_file
+    from oostraj_bench.tasks import default_registry, home, produce, read_task_config
+
+    if (args.task is None) == (args.config is None):
+        raise ConfigError("generate: give either a TASK or --config FILE")
+    if args.config is not None:
+        config = load_config_file(args.config)
+        producer = "generators.pipeline:generate"
+        name = config.get("task", {}).get("name", Path(args.config).stem) if isinstance(config.get("task"), dict) else Path(args.config).stem
+    else:
+        spec = default_registry().get(args.task)
+        config, producer, name = read_task_config(spec), spec.producer, spec.id
+    out = Path(args.out) if args.out else home() / "datasets" / str(name) / "generated"
+    from oostraj_bench.tasks import resolve
+
+    digest = resolve(producer)(config, out, workers=args.workers, progress=not args.no_progress,
+                               overwrite=args.overwrite)
+    print(f"wrote {out} (content hash {digest})")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from oostraj_bench.config import load_config_file
+    from oostraj_bench.harness import evaluate_and_write, load_task
+
+    config = load_config_file(args.config) if args.config else {}
+    task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
+    rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=args.seed,
+                                   name=args.name, n_boot=args.n_boot)
+    m = rec.score["metrics"]
+    print(f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
+          f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
+          f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
+          f"({rec.n_windows['test']} test windows) -> {path}")
+    return 0
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from oostraj_bench.atomic import write_text_atomic
+    from oostraj_bench.leaderboard import render_markdown
+    from oostraj_bench.results import read_records
+
+    records, problems = read_records(args.results)
+    for p in problems:
+        print(f"oostraj: warning: skipped {p}", file=sys.stderr)
+    md = render_markdown(records, problems)
+    if args.out:
+        write_text_atomic(args.out, md)
+        print(f"wrote {args.out} ({len(records)} records)")
+    else:
+        print(md)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("tasks", help="list the registered tasks")
+    s.set_defaults(fn=_cmd_tasks)
+
+    s = sub.add_parser("generate", help="generate a synthetic task's dataset")
+    s.add_argument("task", nargs="?", help="a registered task id (see 'oostraj tasks')")
+    s.add_argument("--config", help="a task config TOML instead of a registered task")
+    s.add_argument("--out", help="dataset directory to write (default: under $OOSTRAJ_HOME)")
+    s.add_argument("--workers", type=int, default=1, help="worker processes (result does not depend on it)")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(fn=_cmd_generate)
+
+    s = sub.add_parser("evaluate", help="fit a model on a task, score it on the test split, write a record")
+    s.add_argument("--task", required=True)
+    s.add_argument("--model", required=True, help="module:Class, e.g. baselines.geometric:HomographyCV")
+    s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--name", help="display name on the board (default: the class name)")
+    s.add_argument("--results", default="runs/results", help="directory of result records")
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--workers", type=int, default=1, help="generation workers if the data is not cached")
+    s.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples for the intervals")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_evaluate)
+
+    s = sub.add_parser("leaderboard", help="render the board from result records")
+    s.add_argument("--results", required=True, help="directory of result records")
+    s.add_argument("--out", help="write Markdown here (default: stdout)")
+    s.set_defaults(fn=_cmd_leaderboard)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``oostraj`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.fn(args))
+    except OostrajError as exc:
+        print(f"oostraj: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("oostraj: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

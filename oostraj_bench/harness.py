@@ -1,0 +1,137 @@
+"""The harness: fit a submitted model on a task's train/val windows, predict the test windows,
+score them and write a result record.
+
+The model only ever receives :class:`~oostraj_bench.windows.Inputs` at prediction time; the
+arrays it receives are read-only, so it cannot alter what is scored. Windows and targets are fixed
+by the task's seed, never by the model's.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import resource
+import subprocess
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oostraj_bench import __version__
+from oostraj_bench.errors import DataError, TaskError
+from oostraj_bench.protocol import instantiate, load_model_class, validate_prediction
+from oostraj_bench.results import ResultRecord, write_record
+from oostraj_bench.scoring import score
+from oostraj_bench.storage import Dataset, read_dataset
+from oostraj_bench.tasks import Registry, cached_dataset, default_registry, window_spec
+from oostraj_bench.windows import Inputs, WindowSet, build_windows
+
+
+@dataclass
+class TaskData:
+    """A task's dataset and its windows, cut once."""
+
+    task: str
+    dataset: Dataset
+    train: WindowSet
+    val: WindowSet
+    test: WindowSet
+
+
+def load_task(task_id: str, data: str | Path | None = None, workers: int = 1, progress: bool = True,
+              registry: Registry | None = None) -> TaskData:
+    """The task's data (from ``data`` if given, else the cache) cut into train/val/test windows.
+
+    The window spec and the target-selection seed are read from the dataset's own stored config
+    (``dataset.json``), so a dataset is self-describing and its windows are fixed by its data.
+    """
+    reg = registry or default_registry()
+    reg.get(task_id)
+    if data is not None:
+        ds = read_dataset(data)
+        if ds.meta.name != task_id:
+            raise TaskError(f"{data}: dataset is for task {ds.meta.name!r}, not {task_id!r}")
+    else:
+        ds = cached_dataset(task_id, workers=workers, progress=progress, registry=reg)
+    wspec = window_spec(ds.meta.config, "dataset.json: config.windows")
+    seed = ds.meta.config.get("task", {}).get("seed", 0)
+    if not isinstance(seed, int):
+        raise DataError(f"{ds.path}/dataset.json: config.task.seed: expected an integer, got {seed!r}")
+    sets = {s: build_windows(ds, s, wspec, seed) for s in ("train", "val", "test")}
+    if len(sets["test"]) == 0:
+        raise DataError(f"task {task_id!r}: the test split has no eligible windows")
+    if len(sets["train"]) == 0:
+        raise DataError(f"task {task_id!r}: the train split has no eligible windows")
+    return TaskData(task_id, ds, sets["train"], sets["val"], sets["test"])
+
+
+def read_only(inputs: Inputs) -> Inputs:
+    """A copy of ``inputs`` whose arrays cannot be written."""
+    kw = {}
+    for f in fields(inputs):
+        v = getattr(inputs, f.name)
+        if isinstance(v, np.ndarray):
+            v = v.copy()
+            v.setflags(write=False)
+        kw[f.name] = v
+    return Inputs(**kw)
+
+
+def git_commit() -> str:
+    """The commit of the checkout this package runs from, or ``unknown``."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _timed(fn, *args):
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args)
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def evaluate(
+    task: TaskData,
+    model_spec: str,
+    config: dict[str, Any] | None = None,
+    seed: int = 0,
+    name: str | None = None,
+    n_boot: int = 1000,
+    reference: bool = False,
+) -> ResultRecord:
+    """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test."""
+    config = dict(config or {})
+    cls = load_model_class(model_spec)
+    model = instantiate(cls, config, seed, model_spec)
+    _, fit_wall, fit_cpu = _timed(model.fit, task.train, task.val)
+    inputs = read_only(task.test.inputs)
+    raw, pred_wall, pred_cpu = _timed(model.predict, inputs)
+    pred = validate_prediction(raw, task.test.inputs, model_spec)
+    result = score(pred, task.test.inputs, task.test.truth, n_boot=n_boot, seed=seed)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return ResultRecord(
+        task=task.task,
+        task_hash=task.dataset.meta.content_hash,
+        model=model_spec,
+        name=name or model_spec.split(":")[1],
+        config=config,
+        seed=int(seed),
+        score=result,
+        timing={"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu, "predict_wall_s": pred_wall, "predict_cpu_s": pred_cpu},
+        peak_rss_mb=peak,
+        n_windows={"train": len(task.train), "val": len(task.val), "test": len(task.test)},
+        package_version=__version__,
+        git_commit=git_commit(),
+        date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        reference=reference,
+    )
+
+
+def evaluate_and_write(task: TaskData, model_spec: str, results_dir: str | Path, **kw: Any) -> tuple[ResultRecord, Path]:
+    """:func:`evaluate`, then write the record into ``results_dir`` atomically."""
+    rec = evaluate(task, model_spec, **kw)
+    return rec, write_record(results_dir, rec)

@@ -1,0 +1,106 @@
+"""Rendering the leaderboard from result records alone: one Markdown table per task.
+
+Rows are sorted by SUM (the paper's headline); the best value of each column is in bold. Every
+figure is ``mean [lo, hi]`` with its 95% scene-level bootstrap interval; where a model has records
+for several seeds, the mean over seeds is shown with the spread (min..max) instead.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from oostraj_bench.results import ResultRecord
+from oostraj_bench.scoring import HIGHER_IS_BETTER
+
+COLUMNS = (
+    ("sum", "SUM"),
+    ("mse_d", "MSE-D"),
+    ("mse_p", "MSE-P"),
+    ("mse_p_future", "MSE-P future"),
+    ("ade_d", "ADE-D px"),
+    ("ade_p", "ADE-P px"),
+    ("fde_p", "FDE-P px"),
+    ("iou_d", "IoU-D"),
+    ("iou_p", "IoU-P"),
+)
+
+
+@dataclass
+class Row:
+    """One model on one task: its records over seeds, aggregated."""
+
+    name: str
+    model: str
+    reference: bool
+    records: list[ResultRecord]
+
+    def value(self, metric: str) -> tuple[float, float, float]:
+        """(mean, lo, hi): the interval for one seed, the min..max over seeds for several."""
+        ms = [r.score["metrics"].get(metric) for r in self.records]
+        ms = [m for m in ms if m is not None]
+        if not ms:
+            return (float("nan"),) * 3
+        if len(ms) == 1:
+            return ms[0]["mean"], ms[0]["lo"], ms[0]["hi"]
+        means = np.array([m["mean"] for m in ms])
+        return float(means.mean()), float(means.min()), float(means.max())
+
+
+def group_rows(records: list[ResultRecord]) -> dict[str, list[Row]]:
+    """Records grouped by task, then by (name, model); rows sorted by SUM."""
+    by: dict[str, dict[tuple[str, str], list[ResultRecord]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        by[r.task][(r.name, r.model)].append(r)
+    out = {}
+    for task in sorted(by):
+        rows = [Row(n, m, any(x.reference for x in rs), sorted(rs, key=lambda x: x.seed)) for (n, m), rs in by[task].items()]
+        rows.sort(key=lambda row: (np.nan_to_num(row.value("sum")[0], nan=np.inf), row.name))
+        out[task] = rows
+    return out
+
+
+def _fmt(v: tuple[float, float, float], digits: int) -> str:
+    m, lo, hi = v
+    if not np.isfinite(m):
+        return "n/a"
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def render_markdown(records: list[ResultRecord], problems: list[str] | None = None) -> str:
+    """The board as Markdown: a header, one table per task, then any skipped records."""
+    lines = ["# oostraj-bench leaderboard", "",
+             "Rendered by `oostraj leaderboard` from the result records alone. Lower is better except IoU.",
+             "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them",
+             "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps). `MSE-P future`",
+             "scores the future alone; ADE/FDE are box-centre distances in pixels. Brackets: 95% scene-level",
+             "bootstrap interval (one seed) or min..max over seeds (several).", ""]
+    for task, rows in group_rows(records).items():
+        hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
+        n_test = rows[0].records[0].n_windows.get("test", 0)
+        lines += [f"## {task}", "", f"Data hash `{', '.join(hashes)}`, {n_test} test windows.", ""]
+        best = {}
+        for key, _ in COLUMNS:
+            vals = [row.value(key)[0] for row in rows if not row.reference]
+            vals = [v for v in vals if np.isfinite(v)]
+            if vals:
+                best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
+        lines.append("| Model | Seeds | " + " | ".join(h for _, h in COLUMNS) + " |")
+        lines.append("|---|---|" + "---|" * len(COLUMNS))
+        for row in rows:
+            cells = []
+            for key, _ in COLUMNS:
+                v = row.value(key)
+                digits = 3 if key.startswith("iou") else 2
+                s = _fmt(v, digits)
+                if not row.reference and key in best and np.isfinite(v[0]) and round(v[0], digits) == round(best[key], digits):
+                    s = f"**{s}**"
+                cells.append(s)
+            label = f"{row.name} (reference, not a submission)" if row.reference else row.name
+            lines.append(f"| {label} `{row.model}` | {len(row.records)} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if problems:
+        lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
+    return "\n".join(lines)

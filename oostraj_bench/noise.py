@@ -1,0 +1,120 @@
+"""Sensor noise models: GPS sampled at its own rate and resampled to the camera's frames.
+
+GPS error = white Gaussian + first-order Gauss-Markov bias (standard deviation ``sigma_bias_m``,
+correlation time ``tau_bias_s``) + multipath outliers + dropouts. The fix stream is sampled at
+``rate_hz`` with a random phase, then resampled to frame times by linear interpolation (the
+paper's ``interl_gps``) and by nearest sample (``nearst_gps``). The model applies to synthetic
+tracks and, on top of box-derived positions, to real data. Every draw comes from the
+``numpy.random.Generator`` passed in, so the same seed gives the same bytes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from oostraj_bench.config import require
+
+
+@dataclass(frozen=True)
+class GpsNoiseConfig:
+    """Parameters of the GPS error model; distances in metres, times in seconds.
+
+    The stationary per-axis error standard deviation, outliers aside, is
+    ``sqrt(sigma_white_m**2 + sigma_bias_m**2)``.
+    """
+
+    rate_hz: float = 1.0
+    sigma_white_m: float = 1.0
+    sigma_bias_m: float = 1.5
+    tau_bias_s: float = 30.0
+    outlier_prob: float = 0.01
+    outlier_sigma_m: float = 8.0
+    dropout_prob: float = 0.02
+
+    def __post_init__(self) -> None:
+        w = "noise.gps"
+        require(self.rate_hz > 0, f"{w}.rate_hz", "a rate > 0 Hz", self.rate_hz)
+        require(self.sigma_white_m >= 0, f"{w}.sigma_white_m", "a sigma >= 0 m", self.sigma_white_m)
+        require(self.sigma_bias_m >= 0, f"{w}.sigma_bias_m", "a sigma >= 0 m", self.sigma_bias_m)
+        require(self.tau_bias_s > 0, f"{w}.tau_bias_s", "a correlation time > 0 s", self.tau_bias_s)
+        require(0 <= self.outlier_prob < 1, f"{w}.outlier_prob", "a probability in [0, 1)", self.outlier_prob)
+        require(self.outlier_sigma_m >= 0, f"{w}.outlier_sigma_m", "a sigma >= 0 m", self.outlier_sigma_m)
+        require(0 <= self.dropout_prob < 1, f"{w}.dropout_prob", "a probability in [0, 1)", self.dropout_prob)
+
+    @property
+    def stationary_sigma_m(self) -> float:
+        """Per-axis standard deviation of the error without outliers, metres."""
+        return float(np.hypot(self.sigma_white_m, self.sigma_bias_m))
+
+
+def gauss_markov(n: int, dt: float, sigma: float, tau: float, rng: np.random.Generator, dims: int = 2) -> np.ndarray:
+    """A stationary first-order Gauss-Markov process (n, dims) sampled every ``dt`` seconds.
+
+    ``b[k] = phi * b[k-1] + sqrt(1 - phi**2) * sigma * e[k]`` with ``phi = exp(-dt / tau)`` and
+    ``b[0] ~ N(0, sigma**2)``; its autocorrelation at lag ``k`` is ``phi**k``.
+    """
+    phi = float(np.exp(-dt / tau))
+    drive = rng.standard_normal((n, dims)) * (sigma * np.sqrt(1.0 - phi * phi))
+    if n:
+        drive[0] = rng.standard_normal(dims) * sigma
+    return lfilter([1.0], [1.0, -phi], drive, axis=0)
+
+
+def sample_gps_errors(n: int, cfg: GpsNoiseConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Errors (n, 2) metres of ``n`` consecutive GPS fixes, and the kept mask (n,) after dropouts.
+
+    At least one fix is always kept.
+    """
+    dt = 1.0 / cfg.rate_hz
+    err = rng.standard_normal((n, 2)) * cfg.sigma_white_m
+    err += gauss_markov(n, dt, cfg.sigma_bias_m, cfg.tau_bias_s, rng)
+    outlier = rng.random(n) < cfg.outlier_prob
+    err += outlier[:, None] * rng.standard_normal((n, 2)) * cfg.outlier_sigma_m
+    kept = rng.random(n) >= cfg.dropout_prob
+    if n and not kept.any():
+        kept[rng.integers(n)] = True
+    return err, kept
+
+
+def resample(t_fix: np.ndarray, xy_fix: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Resample fixes (S,) s / (S, 2) m to times (T,) s: (linear, nearest), each (T, 2).
+
+    Linear interpolation holds the end values outside the fixes' time span.
+    """
+    lin = np.stack([np.interp(t, t_fix, xy_fix[:, 0]), np.interp(t, t_fix, xy_fix[:, 1])], axis=-1)
+    j = np.clip(np.searchsorted(t_fix, t), 1, max(len(t_fix) - 1, 1))
+    if len(t_fix) == 1:
+        near = np.repeat(xy_fix[:1], len(t), axis=0)
+    else:
+        left_closer = (t - t_fix[j - 1]) <= (t_fix[j] - t)
+        near = xy_fix[np.where(left_closer, j - 1, j)]
+    return lin, near
+
+
+def simulate_gps(
+    t: np.ndarray, xy: np.ndarray, cfg: GpsNoiseConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy GPS of one agent, resampled to its frame times.
+
+    Args:
+        t: (T,) increasing frame times, seconds.
+        xy: (T, 2) true positions at those times, metres.
+        cfg: the error model.
+        rng: the source of every draw.
+
+    Returns:
+        ``(interpolated, nearest)``, each (T, 2) metres.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    xy = np.asarray(xy, dtype=np.float64)
+    dt = 1.0 / cfg.rate_hz
+    phase = rng.random() * dt
+    n = int(np.floor((t[-1] - t[0] - phase) / dt)) + 1 if t[-1] - t[0] >= phase else 1
+    t_fix = t[0] + phase + dt * np.arange(max(n, 1))
+    t_fix = np.minimum(t_fix, t[-1])
+    true_fix = np.stack([np.interp(t_fix, t, xy[:, 0]), np.interp(t_fix, t, xy[:, 1])], axis=-1)
+    err, kept = sample_gps_errors(len(t_fix), cfg, rng)
+    return resample(t_fix[kept], true_fix[kept] + err[kept], t)

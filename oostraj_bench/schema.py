@@ -1,0 +1,154 @@
+"""The on-disk dataset schema shared by every source (synthetic and real).
+
+A dataset directory holds ``dataset.json`` (:class:`DatasetMeta`), ``agents.parquet``,
+``tracks.parquet`` and, where the camera is known, ``cameras.parquet``. This module defines the
+columns and their Arrow types, and validates tables against them; :mod:`oostraj_bench.storage`
+reads and writes them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from oostraj_bench.errors import DataError
+
+SCHEMA_VERSION = 1
+
+SOURCES = ("sumo", "highway-env", "vifi", "jrdb", "oostraj-pkl")
+CAMERA_MODES = ("static", "ego", "unknown")
+SPLITS = ("train", "val", "test")
+AGENT_TYPES = ("pedestrian", "vehicle", "cyclist")
+
+AGENTS_SCHEMA = pa.schema(
+    [
+        ("scene_id", pa.string()),
+        ("agent_id", pa.string()),
+        ("type", pa.string()),
+        ("length", pa.float64()),
+        ("width", pa.float64()),
+        ("height", pa.float64()),
+    ]
+)
+
+TRACKS_SCHEMA = pa.schema(
+    [
+        ("scene_id", pa.string()),
+        ("agent_id", pa.string()),
+        ("frame", pa.int32()),
+        ("t", pa.float64()),
+        ("world_x", pa.float64()),
+        ("world_y", pa.float64()),
+        ("heading", pa.float64()),
+        ("sensor_x", pa.float64()),
+        ("sensor_y", pa.float64()),
+        ("sensor_nearest_x", pa.float64()),
+        ("sensor_nearest_y", pa.float64()),
+        ("box_x", pa.float64()),
+        ("box_y", pa.float64()),
+        ("box_w", pa.float64()),
+        ("box_h", pa.float64()),
+        ("visible", pa.bool_()),
+        ("in_image", pa.bool_()),
+        ("occlusion", pa.float32()),
+    ]
+)
+
+CAMERA_ROTATION = tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+CAMERAS_SCHEMA = pa.schema(
+    [("scene_id", pa.string()), ("frame", pa.int32())]
+    + [(c, pa.float64()) for c in ("fx", "fy", "cx", "cy")]
+    + [("width", pa.int32()), ("height", pa.int32())]
+    + [(c, pa.float64()) for c in CAMERA_ROTATION + ("t1", "t2", "t3")]
+)
+
+TABLE_SCHEMAS = {"agents": AGENTS_SCHEMA, "tracks": TRACKS_SCHEMA, "cameras": CAMERAS_SCHEMA}
+
+
+@dataclass
+class DatasetMeta:
+    """The contents of ``dataset.json``.
+
+    ``splits`` maps ``train``/``val``/``test`` to lists of scene ids; ``config`` is the full
+    generator or import config and ``noise`` the sensor-noise config, both as plain dicts.
+    ``content_hash`` is the sha256 over the Parquet files' bytes, filled in on write.
+    """
+
+    name: str
+    source: str
+    source_version: str
+    hz: float
+    splits: dict[str, list[str]]
+    config: dict[str, Any]
+    noise: dict[str, Any]
+    camera_mode: str
+    created_with: str
+    schema_version: int = SCHEMA_VERSION
+    content_hash: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self, where: str = "dataset.json") -> None:
+        """Raise :class:`DataError` naming the field that violates the schema."""
+        if self.schema_version != SCHEMA_VERSION:
+            raise DataError(f"{where}: schema_version: expected {SCHEMA_VERSION}, got {self.schema_version!r}")
+        if self.source not in SOURCES:
+            raise DataError(f"{where}: source: expected one of {SOURCES}, got {self.source!r}")
+        if self.camera_mode not in CAMERA_MODES:
+            raise DataError(f"{where}: camera_mode: expected one of {CAMERA_MODES}, got {self.camera_mode!r}")
+        if not (isinstance(self.hz, (int, float)) and self.hz > 0):
+            raise DataError(f"{where}: hz: expected a rate > 0, got {self.hz!r}")
+        if set(self.splits) != set(SPLITS):
+            raise DataError(f"{where}: splits: expected keys {SPLITS}, got {sorted(self.splits)}")
+        seen: dict[str, str] = {}
+        for split, ids in self.splits.items():
+            for sid in ids:
+                if sid in seen:
+                    raise DataError(f"{where}: splits: scene {sid!r} is in both {seen[sid]!r} and {split!r}")
+                seen[sid] = split
+
+
+def validate_table(table: pa.Table, kind: str, where: str) -> None:
+    """Check a table's columns and types against the schema of ``kind`` (agents/tracks/cameras).
+
+    Extra columns are allowed only for tracks and only with the ``imu_`` prefix.
+    """
+    schema = TABLE_SCHEMAS[kind]
+    for f in schema:
+        if f.name not in table.column_names:
+            raise DataError(f"{where}: missing column {f.name!r}")
+        got = table.schema.field(f.name).type
+        if got != f.type:
+            raise DataError(f"{where}: column {f.name!r}: expected type {f.type}, got {got}")
+    extra = [c for c in table.column_names if c not in schema.names]
+    bad = [c for c in extra if not (kind == "tracks" and c.startswith("imu_"))]
+    if bad:
+        raise DataError(f"{where}: unexpected column {bad[0]!r}")
+    if kind == "agents":
+        types = set(table.column("type").to_pylist())
+        unknown = sorted(types - set(AGENT_TYPES))
+        if unknown:
+            raise DataError(f"{where}: column 'type': expected one of {AGENT_TYPES}, got {unknown[0]!r}")
+    if kind == "tracks" and table.num_rows:
+        occ = table.column("occlusion").to_numpy(zero_copy_only=False)
+        finite = occ[np.isfinite(occ)]
+        if finite.size and (finite.min() < 0 or finite.max() > 1):
+            raise DataError(f"{where}: column 'occlusion': expected values in [0, 1]")
+
+
+def empty_table(kind: str) -> pa.Table:
+    """An empty table with the schema of ``kind``."""
+    return TABLE_SCHEMAS[kind].empty_table()
+
+
+def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
+    """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order."""
+    schema = TABLE_SCHEMAS[kind]
+    missing = [n for n in schema.names if n not in columns]
+    if missing:
+        raise DataError(f"{kind}: missing column {missing[0]!r}")
+    arrays = [pa.array(np.asarray(columns[f.name]), type=f.type) if f.type != pa.string()
+              else pa.array([str(v) for v in columns[f.name]], type=pa.string()) for f in schema]
+    return pa.Table.from_arrays(arrays, schema=schema)

@@ -1,0 +1,113 @@
+"""Scoring a prediction against the truth: per-window metrics, intervals, strata, curves.
+
+Every headline figure is the mean over test windows with a 95% scene-level bootstrap interval;
+the strata split the windows by agent type, out-of-sight reason, sensor-noise level and number
+of context agents.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from oostraj_bench import metrics as M
+from oostraj_bench.bootstrap import cluster_bootstrap
+from oostraj_bench.protocol import Prediction
+from oostraj_bench.windows import Inputs, Truth
+
+#: Headline metrics in the order boards show them; lower is better except ``iou_*``.
+HEADLINE = ("sum", "mse_d", "mse_p", "mse_p_future", "ade_d", "ade_p", "fde_p", "iou_d", "iou_p")
+HIGHER_IS_BETTER = frozenset({"iou_d", "iou_p"})
+
+#: Sensor-noise strata: RMS error of the target's sensor track over the observation, metres.
+NOISE_BINS_M = (2.0, 4.0)
+#: Miss threshold of the final centre error for multi-modal predictions, pixels.
+MISS_THRESHOLD_PX = 64.0
+
+
+def per_window(pred: Prediction, truth: Truth) -> dict[str, np.ndarray]:
+    """(B,) arrays of every metric for every window."""
+    B = pred.denoised_box.shape[0]
+    fut = pred.future_box
+    out: dict[str, np.ndarray] = {}
+    if fut.ndim == 4:
+        K = fut.shape[1]
+        out["min_ade_k"] = M.min_ade_k(fut, truth.box_future)
+        out["min_fde_k"] = M.min_fde_k(fut, truth.box_future)
+        out["miss_rate"] = M.miss_rate(fut, truth.box_future, MISS_THRESHOLD_PX)
+        fut = fut[np.arange(B), M.best_mode(pred.future_prob, B, K)]
+    den = pred.denoised_box
+    out["mse_d"] = M.mse_d(den, truth.box_obs)
+    out["mse_p"] = M.mse_p(den, fut, truth.box_obs, truth.box_future)
+    out["sum"] = out["mse_d"] + out["mse_p"]
+    out["mse_p_future"] = M.mse_p_future(fut, truth.box_future)
+    out["ade_d"] = M.ade(den, truth.box_obs)
+    out["ade_p"] = M.ade(fut, truth.box_future)
+    out["fde_p"] = M.fde(fut, truth.box_future)
+    out["iou_d"] = M.mean_iou(den, truth.box_obs)
+    out["iou_p"] = M.mean_iou(fut, truth.box_future)
+    if pred.denoised_world is not None and np.isfinite(truth.world_obs).any():
+        out["world_ade_d"] = M.world_ade(pred.denoised_world, truth.world_obs)
+    return out
+
+
+def noise_level(noise_rms: np.ndarray) -> np.ndarray:
+    """(B,) labels ``low``/``mid``/``high``/``unknown`` of sensor RMS error (B,) metres."""
+    lo, hi = NOISE_BINS_M
+    lab = np.where(noise_rms < lo, f"<{lo:g}m", np.where(noise_rms < hi, f"{lo:g}-{hi:g}m", f">={hi:g}m"))
+    return np.where(np.isfinite(noise_rms), lab, "unknown").astype(object)
+
+
+def strata_labels(inputs: Inputs, truth: Truth) -> dict[str, np.ndarray]:
+    """(B,) label arrays of each stratification."""
+    return {
+        "agent_type": inputs.target_type.astype(object),
+        "reason": truth.reason.astype(object),
+        "noise": noise_level(truth.noise_rms),
+        "n_context": inputs.context_mask.sum(axis=1).astype(str).astype(object),
+    }
+
+
+def score(
+    pred: Prediction,
+    inputs: Inputs,
+    truth: Truth,
+    n_boot: int = 1000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Score ``pred``: headline metrics with intervals, strata, and per-horizon curves.
+
+    Returns a JSON-ready dict ``{"n_windows", "n_scenes", "metrics": {name: estimate},
+    "strata": {kind: {label: {name: estimate}}}, "curves": {...}}`` where an estimate is
+    ``{"mean", "lo", "hi", "n_windows", "n_scenes"}``.
+    """
+    pw = per_window(pred, truth)
+    names = list(pw)
+    values = np.stack([pw[n] for n in names], axis=1)
+    clusters = inputs.scene_id
+    headline = cluster_bootstrap(values, clusters, n_boot=n_boot, seed=seed)
+    strata: dict[str, dict[str, dict[str, Any]]] = {}
+    main = [names.index(n) for n in ("sum", "mse_d", "mse_p", "ade_d", "ade_p") if n in names]
+    for kind, labels in strata_labels(inputs, truth).items():
+        strata[kind] = {}
+        for lab in sorted(set(labels.tolist())):
+            sel = labels == lab
+            ests = cluster_bootstrap(values[sel][:, main], clusters[sel], n_boot=n_boot, seed=seed)
+            strata[kind][str(lab)] = {names[i]: e.as_dict() for i, e in zip(main, ests)}
+    B = len(inputs)
+    fut = pred.future_box
+    if fut.ndim == 4:
+        fut = fut[np.arange(B), M.best_mode(pred.future_prob, B, fut.shape[1])]
+    curves = {
+        "dt": inputs.dt,
+        "future_center_px": M.horizon_curve(fut, truth.box_future).tolist() if B else [],
+        "denoised_center_px": M.horizon_curve(pred.denoised_box, truth.box_obs).tolist() if B else [],
+    }
+    return {
+        "n_windows": B,
+        "n_scenes": int(len(set(inputs.scene_id.tolist()))),
+        "metrics": {n: e.as_dict() for n, e in zip(names, headline)},
+        "strata": strata,
+        "curves": curves,
+    }

@@ -1,0 +1,126 @@
+"""Reading and writing datasets on disk: Parquet tables + ``dataset.json``, atomically.
+
+``content_hash`` is the sha256 over the bytes of ``agents.parquet``, ``tracks.parquet`` and
+``cameras.parquet`` (where present), in that order, so a task's data is identified by its hash.
+Parquet is written with fixed options and no timestamps, so the same tables give the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from oostraj_bench.atomic import atomic_directory
+from oostraj_bench.errors import DataError
+from oostraj_bench.schema import DatasetMeta, validate_table
+
+TABLE_FILES = ("agents", "tracks", "cameras")
+
+
+@dataclass
+class Dataset:
+    """A dataset in memory: its metadata and its Arrow tables (``cameras`` None where unknown)."""
+
+    meta: DatasetMeta
+    agents: pa.Table
+    tracks: pa.Table
+    cameras: pa.Table | None
+    path: Path | None = None
+
+
+def parquet_bytes(table: pa.Table) -> bytes:
+    """Serialise ``table`` to Parquet bytes with fixed, deterministic options."""
+    buf = io.BytesIO()
+    pq.write_table(table, buf, compression="zstd", compression_level=3, use_dictionary=True,
+                   write_statistics=True, row_group_size=1 << 20)
+    return buf.getvalue()
+
+
+def content_hash(blobs: list[bytes]) -> str:
+    """sha256 (hex) over the concatenated Parquet blobs, each prefixed by its length."""
+    h = hashlib.sha256()
+    for b in blobs:
+        h.update(len(b).to_bytes(8, "little"))
+        h.update(b)
+    return h.hexdigest()
+
+
+def write_dataset(path: str | Path, ds: Dataset, overwrite: bool = False) -> str:
+    """Validate and write ``ds`` to directory ``path`` atomically; return the content hash.
+
+    Nothing is left at ``path`` if validation or writing fails.
+    """
+    ds.meta.validate()
+    tables = {"agents": ds.agents, "tracks": ds.tracks, "cameras": ds.cameras}
+    blobs: dict[str, bytes] = {}
+    for kind in TABLE_FILES:
+        if tables[kind] is None:
+            continue
+        validate_table(tables[kind], kind, f"{kind}.parquet")
+        blobs[kind] = parquet_bytes(tables[kind])
+    digest = content_hash([blobs[k] for k in TABLE_FILES if k in blobs])
+    meta = dataclasses.replace(ds.meta, content_hash=digest)
+    with atomic_directory(path, overwrite=overwrite) as tmp:
+        for kind, blob in blobs.items():
+            (tmp / f"{kind}.parquet").write_bytes(blob)
+        (tmp / "dataset.json").write_text(json.dumps(dataclasses.asdict(meta), indent=2, sort_keys=True) + "\n")
+    ds.meta = meta
+    return digest
+
+
+def read_meta(path: str | Path) -> DatasetMeta:
+    """Read and validate ``dataset.json`` of the dataset directory ``path``."""
+    p = Path(path) / "dataset.json"
+    if not p.is_file():
+        raise DataError(f"{p}: not found (is {Path(path)} a dataset directory?)")
+    try:
+        raw = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(f"{p}: not valid JSON: {exc}") from None
+    names = {f.name for f in dataclasses.fields(DatasetMeta)}
+    if not isinstance(raw, dict):
+        raise DataError(f"{p}: expected a JSON object")
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        raise DataError(f"{p}: unknown field {unknown[0]!r}")
+    try:
+        meta = DatasetMeta(**raw)
+    except TypeError as exc:
+        raise DataError(f"{p}: {exc}") from None
+    meta.validate(str(p))
+    return meta
+
+
+def read_dataset(path: str | Path, verify_hash: bool = True) -> Dataset:
+    """Read a dataset directory; every problem is a :class:`DataError` naming the file.
+
+    With ``verify_hash`` the Parquet bytes are checked against ``content_hash``.
+    """
+    root = Path(path)
+    meta = read_meta(root)
+    tables: dict[str, pa.Table | None] = {}
+    blobs: list[bytes] = []
+    for kind in TABLE_FILES:
+        f = root / f"{kind}.parquet"
+        if not f.is_file():
+            if kind == "cameras":
+                tables[kind] = None
+                continue
+            raise DataError(f"{f}: not found")
+        blob = f.read_bytes()
+        blobs.append(blob)
+        try:
+            tables[kind] = pq.read_table(pa.BufferReader(blob))
+        except (pa.ArrowException, OSError) as exc:
+            raise DataError(f"{f}: not a readable Parquet file ({exc})") from None
+        validate_table(tables[kind], kind, str(f))
+    if verify_hash and content_hash(blobs) != meta.content_hash:
+        raise DataError(f"{root / 'dataset.json'}: content_hash does not match the Parquet files (corrupted or edited)")
+    return Dataset(meta=meta, agents=tables["agents"], tracks=tables["tracks"], cameras=tables["cameras"], path=root)

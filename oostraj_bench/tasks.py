@@ -1,0 +1,140 @@
+"""The task registry: named, versioned benchmark specs, in the manner of Gymnasium's ``make(id)``.
+
+A task is a config (TOML: source, generator config, seed, splits, window spec) plus the dotted
+path of the function that produces its data. Synthetic data is generated on first use into the
+cache (``$OOSTRAJ_HOME``, default ``~/.cache/oostraj``) under the hash of the task's config; the
+dataset's own ``content_hash`` then identifies the data. Generators are found lazily by dotted
+path: this module never imports ``generators`` at module scope.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+from oostraj_bench.config import from_dict, load_config_file
+from oostraj_bench.errors import ConfigError, DataError, TaskError
+from oostraj_bench.storage import Dataset, read_dataset
+from oostraj_bench.windows import WindowSpec
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A registered task: ``id``, one-line summary, its config resource and its data producer.
+
+    ``config`` is ``package/relative/path.toml`` inside an installed package (or an absolute
+    path); ``producer`` is the ``module:function`` that writes the dataset, called as
+    ``producer(config: dict, out: Path, workers: int, progress: bool) -> str`` (content hash).
+    """
+
+    id: str
+    summary: str
+    config: str
+    producer: str = "generators.pipeline:generate"
+
+
+_BUILTIN = (
+    TaskSpec("synth-urban-static-v1",
+             "SUMO grid, pedestrians and vehicles, pole-mounted camera at an intersection",
+             "generators/configs/synth-urban-static-v1.toml"),
+    TaskSpec("synth-urban-static-mini",
+             "a small synth-urban-static for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-static-mini.toml"),
+)
+
+
+class Registry:
+    """A mapping of task ids to :class:`TaskSpec`; :func:`default_registry` holds the built-ins."""
+
+    def __init__(self, specs: tuple[TaskSpec, ...] = ()) -> None:
+        self._specs: dict[str, TaskSpec] = {}
+        for s in specs:
+            self.register(s)
+
+    def register(self, spec: TaskSpec) -> None:
+        if spec.id in self._specs:
+            raise TaskError(f"task {spec.id!r} is already registered")
+        self._specs[spec.id] = spec
+
+    def get(self, task_id: str) -> TaskSpec:
+        try:
+            return self._specs[task_id]
+        except KeyError:
+            raise TaskError(f"unknown task {task_id!r} (known: {', '.join(sorted(self._specs))}; see 'oostraj tasks')") from None
+
+    def ids(self) -> list[str]:
+        return sorted(self._specs)
+
+
+def default_registry() -> Registry:
+    """A registry of the built-in tasks."""
+    return Registry(_BUILTIN)
+
+
+def read_task_config(spec: TaskSpec) -> dict[str, Any]:
+    """Parse the task's TOML config (from its package resource or file path)."""
+    if os.path.isabs(spec.config):
+        return load_config_file(spec.config)
+    pkg, _, rel = spec.config.partition("/")
+    try:
+        res = resources.files(pkg).joinpath(rel)
+        with resources.as_file(res) as p:
+            return load_config_file(p)
+    except ModuleNotFoundError:
+        raise TaskError(f"task {spec.id!r}: package {pkg!r} of its config is not installed") from None
+
+
+def window_spec(config: dict[str, Any], where: str = "windows") -> WindowSpec:
+    """The :class:`WindowSpec` of a task config's ``[windows]`` table."""
+    return from_dict(WindowSpec, config.get("windows", {}), where)
+
+
+def home() -> Path:
+    """The cache root: ``$OOSTRAJ_HOME`` or ``~/.cache/oostraj``."""
+    return Path(os.environ.get("OOSTRAJ_HOME") or Path.home() / ".cache" / "oostraj")
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """sha256 (hex) of a config's canonical JSON."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def resolve(dotted: str) -> Callable[..., Any]:
+    """Import a ``module:attr`` path lazily."""
+    mod, _, attr = dotted.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError) as exc:
+        raise TaskError(f"cannot load {dotted!r}: {exc}") from None
+
+
+def produce(config: dict[str, Any], producer: str, out: Path, workers: int = 1, progress: bool = True) -> str:
+    """Write the dataset of ``config`` to ``out`` with ``producer``; return its content hash."""
+    return resolve(producer)(config, Path(out), workers=workers, progress=progress)
+
+
+def cached_dataset(task_id: str, workers: int = 1, progress: bool = True, registry: Registry | None = None) -> Dataset:
+    """The task's dataset from the cache, generating it on first use."""
+    reg = registry or default_registry()
+    spec = reg.get(task_id)
+    config = read_task_config(spec)
+    path = home() / "datasets" / task_id / config_hash(config)[:16]
+    if not (path / "dataset.json").is_file():
+        produce(config, spec.producer, path, workers=workers, progress=progress)
+    try:
+        return read_dataset(path)
+    except DataError as exc:
+        raise DataError(f"{exc} (delete {path} to regenerate)") from None
+
+
+def check_task_config(config: dict[str, Any], where: str) -> None:
+    """Minimal structural checks shared by every task config."""
+    task = config.get("task")
+    if not isinstance(task, dict) or not isinstance(task.get("name"), str):
+        raise ConfigError(f"{where}: [task] table with a string 'name' is required")

@@ -1,0 +1,137 @@
+"""The command line and the harness, end to end, including every bad-input path."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from oostraj_bench.cli import main
+from oostraj_bench.results import read_record
+
+
+@pytest.fixture()
+def home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("OOSTRAJ_HOME", str(tmp_path / "home"))
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    return tmp_path
+
+
+def run(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def evaluate(capsys, data: Path, results: Path, model: str, *extra: str):
+    return run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(data), "--model", model,
+               "--results", str(results), "--n-boot", "50", "--no-progress", *extra)
+
+
+def test_tasks_lists_the_registered_tasks(capsys) -> None:
+    code, out, _ = run(capsys, "tasks")
+    assert code == 0
+    assert "synth-urban-static-v1" in out and "synth-urban-static-mini" in out
+
+
+def test_evaluate_baselines_and_render_board(home: Path, tiny_dataset: Path, capsys) -> None:
+    res = home / "results"
+    for model in ("baselines.geometric:HomographyCV", "baselines.constant:SensorConstant"):
+        code, out, err = evaluate(capsys, tiny_dataset, res, model)
+        assert code == 0, err
+        assert "SUM" in out
+    recs = [read_record(p) for p in sorted(res.glob("*.json"))]
+    assert len(recs) == 2
+    r = recs[0]
+    assert r.task == "synth-urban-static-mini" and len(r.task_hash) == 64
+    m = r.score["metrics"]
+    for k in ("sum", "mse_d", "mse_p", "mse_p_future", "ade_d", "ade_p", "fde_p", "iou_d", "iou_p"):
+        assert m[k]["lo"] <= m[k]["mean"] <= m[k]["hi"], k
+    assert m["sum"]["mean"] == pytest.approx(m["mse_d"]["mean"] + m["mse_p"]["mean"])
+    assert set(r.score["strata"]) == {"agent_type", "reason", "noise", "n_context"}
+    assert len(r.score["curves"]["future_center_px"]) == 20
+    assert r.timing["fit_wall_s"] >= 0 and r.peak_rss_mb > 0 and r.n_windows["test"] > 0
+    code, out, _ = run(capsys, "leaderboard", "--results", str(res))
+    assert code == 0 and "## synth-urban-static-mini" in out and "HomographyCV" in out and "**" in out
+    board = home / "board.md"
+    assert run(capsys, "leaderboard", "--results", str(res), "--out", str(board))[0] == 0
+    assert board.read_text().startswith("# oostraj-bench leaderboard")
+
+
+def test_scores_are_identical_for_the_same_seed(home: Path, tiny_dataset: Path, capsys) -> None:
+    for d in ("r1", "r2"):
+        assert evaluate(capsys, tiny_dataset, home / d, "baselines.geometric:HomographyCV")[0] == 0
+    a = read_record(next((home / "r1").glob("*.json")))
+    b = read_record(next((home / "r2").glob("*.json")))
+    assert a.score == b.score
+
+
+def test_config_and_seed_reach_the_model(home: Path, tiny_dataset: Path, capsys) -> None:
+    cfg = home / "m.toml"
+    cfg.write_text("scale = 2.0\n")
+    code, _, err = evaluate(capsys, tiny_dataset, home / "r", "models_for_tests:Seeded", "--config", str(cfg), "--seed", "3")
+    assert code == 0, err
+    rec = read_record(next((home / "r").glob("*.json")))
+    assert rec.config == {"scale": 2.0} and rec.seed == 3
+
+
+@pytest.mark.parametrize(
+    "model,match",
+    [
+        ("nope", "expected 'module:Class'"),
+        ("no_such_module:X", "cannot import module 'no_such_module'"),
+        ("baselines.geometric:Nope", "has no class 'Nope'"),
+        ("models_for_tests:WrongShape", "prediction.future_box: expected shape"),
+        ("models_for_tests:HasNaN", "prediction.future_box: 1 non-finite values (first in window 3)"),
+        ("models_for_tests:NotAPrediction", "expected oostraj_bench.protocol.Prediction"),
+    ],
+)
+def test_bad_models_give_one_line_and_no_record(home: Path, tiny_dataset: Path, capsys, model: str, match: str) -> None:
+    code, out, err = evaluate(capsys, tiny_dataset, home / "r", model)
+    assert code == 2
+    assert match in err and err.count("\n") == 1 and err.startswith("oostraj: error:")
+    assert not (home / "r").exists() or not list((home / "r").iterdir())
+
+
+def test_snooping_model_finds_no_truth(home: Path, tiny_dataset: Path, capsys) -> None:
+    code, _, err = evaluate(capsys, tiny_dataset, home / "r", "models_for_tests:Snoop")
+    assert code == 0, err
+
+
+def test_bad_model_config_unknown_task_and_corrupt_data(home: Path, tiny_dataset: Path, capsys) -> None:
+    cfg = home / "bad.toml"
+    cfg.write_text("no_such_option = 1\n")
+    code, _, err = evaluate(capsys, tiny_dataset, home / "r", "baselines.geometric:HomographyCV", "--config", str(cfg))
+    assert code == 2 and "bad config" in err and "no_such_option" in err
+    cfg.write_text("this is = = not toml")
+    code, _, err = evaluate(capsys, tiny_dataset, home / "r", "baselines.geometric:HomographyCV", "--config", str(cfg))
+    assert code == 2 and "not valid TOML" in err
+    code, _, err = run(capsys, "evaluate", "--task", "no-such-task", "--model", "a:B")
+    assert code == 2 and "unknown task 'no-such-task'" in err
+    broken = home / "broken"
+    shutil.copytree(tiny_dataset, broken)
+    (broken / "tracks.parquet").write_bytes(b"PAR1 garbage")
+    code, _, err = evaluate(capsys, broken, home / "r", "baselines.geometric:HomographyCV")
+    assert code == 2 and "tracks.parquet: not a readable Parquet file" in err and err.count("\n") == 1
+
+
+def test_generate_errors(home: Path, capsys, tmp_path: Path) -> None:
+    code, _, err = run(capsys, "generate", "no-such-task")
+    assert code == 2 and "unknown task" in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[task]\nname = "x"\nn_scenes = 0\n')
+    code, _, err = run(capsys, "generate", "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert code == 2 and "task.n_scenes" in err and not (tmp_path / "o").exists()
+
+
+def test_leaderboard_skips_corrupt_records(home: Path, tiny_dataset: Path, capsys) -> None:
+    res = home / "res"
+    assert evaluate(capsys, tiny_dataset, res, "baselines.constant:SensorConstant")[0] == 0
+    (res / "garbage.json").write_text("{ truncated")
+    code, out, err = run(capsys, "leaderboard", "--results", str(res))
+    assert code == 0 and "SensorConstant" in out and "garbage.json" in err and "Skipped records" in out
+    code, _, err = run(capsys, "leaderboard", "--results", str(home / "nowhere"))
+    assert code == 2 and "results directory not found" in err

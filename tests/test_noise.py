@@ -1,0 +1,72 @@
+"""GPS noise statistics against the configured values, resampling, determinism, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oostraj_bench.config import from_dict
+from oostraj_bench.errors import ConfigError
+from oostraj_bench.noise import GpsNoiseConfig, gauss_markov, resample, sample_gps_errors, simulate_gps
+
+
+def test_error_std_matches_configured_sigmas() -> None:
+    cfg = GpsNoiseConfig(sigma_white_m=0.8, sigma_bias_m=2.0, outlier_prob=0.0, dropout_prob=0.0)
+    err, kept = sample_gps_errors(400_000, cfg, np.random.default_rng(0))
+    assert kept.all()
+    np.testing.assert_allclose(err.std(axis=0), cfg.stationary_sigma_m, rtol=0.03)
+    np.testing.assert_allclose(err.mean(axis=0), 0.0, atol=0.05)
+
+
+@pytest.mark.parametrize("lag", [1, 10, 30])
+def test_gauss_markov_autocorrelation_is_exp_minus_lag_over_tau(lag: int) -> None:
+    tau, dt = 30.0, 1.0
+    b = gauss_markov(300_000, dt, 1.5, tau, np.random.default_rng(1))
+    np.testing.assert_allclose(b.std(axis=0), 1.5, rtol=0.03)
+    r = np.corrcoef(b[:-lag, 0], b[lag:, 0])[0, 1]
+    assert abs(r - np.exp(-lag * dt / tau)) < 0.03
+
+
+def test_outliers_and_dropouts_at_configured_rates() -> None:
+    cfg = GpsNoiseConfig(sigma_white_m=0.0, sigma_bias_m=0.0, outlier_prob=0.05, outlier_sigma_m=10.0, dropout_prob=0.1)
+    err, kept = sample_gps_errors(200_000, cfg, np.random.default_rng(2))
+    assert abs((~kept).mean() - 0.1) < 0.005
+    assert abs((np.abs(err).sum(axis=1) > 0).mean() - 0.05) < 0.003
+
+
+def test_resample_linear_and_nearest() -> None:
+    t_fix = np.array([0.0, 1.0, 2.0])
+    xy = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    lin, near = resample(t_fix, xy, np.array([0.0, 0.4, 0.6, 1.5, 3.0]))
+    np.testing.assert_allclose(lin[:, 0], [0, 4, 6, 10, 10])
+    np.testing.assert_allclose(near[:, 0], [0, 0, 10, 10, 10])
+    np.testing.assert_allclose(near[3], [10, 0])  # a tie goes to the earlier fix
+
+
+def test_simulate_gps_is_seeded_and_tracks_the_truth() -> None:
+    t = np.arange(3000) * 0.1
+    xy = np.stack([t * 1.2, np.sin(t / 20) * 30], axis=-1)
+    cfg = GpsNoiseConfig()
+    a1, n1 = simulate_gps(t, xy, cfg, np.random.default_rng(5))
+    a2, n2 = simulate_gps(t, xy, cfg, np.random.default_rng(5))
+    a3, _ = simulate_gps(t, xy, cfg, np.random.default_rng(6))
+    assert a1.tobytes() == a2.tobytes() and n1.tobytes() == n2.tobytes()
+    assert not np.array_equal(a1, a3)
+    rms = np.sqrt(np.mean(np.sum((a1 - xy) ** 2, axis=1)))
+    assert 0.5 < rms < 8.0
+    # The nearest-sample track is piecewise constant at about the GPS rate (1 Hz = 10 frames).
+    changes = np.count_nonzero(np.any(np.diff(n1, axis=0) != 0, axis=1))
+    assert 250 <= changes <= 300
+
+
+@pytest.mark.parametrize("key,value", [("sigma_white_m", -1.0), ("rate_hz", 0.0), ("dropout_prob", 1.0), ("tau_bias_s", -3)])
+def test_bad_values_are_refused_with_the_key_name(key: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=f"noise.gps.{key}"):
+        from_dict(GpsNoiseConfig, {key: value}, "noise.gps")
+
+
+def test_unknown_key_and_wrong_type_are_refused() -> None:
+    with pytest.raises(ConfigError, match="noise.gps.sigma: unknown key"):
+        from_dict(GpsNoiseConfig, {"sigma": 1.0}, "noise.gps")
+    with pytest.raises(ConfigError, match="noise.gps.rate_hz: expected a number"):
+        from_dict(GpsNoiseConfig, {"rate_hz": "fast"}, "noise.gps")

@@ -1,0 +1,86 @@
+"""The generation pipeline on real SUMO scenes: determinism, workers, config errors, content."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pyarrow.compute as pc
+import pytest
+
+from generators.pipeline import generate, parse_config, scene_seed, split_scenes
+from oostraj_bench.errors import ConfigError
+from oostraj_bench.storage import read_dataset
+
+FILES = ("agents.parquet", "tracks.parquet", "cameras.parquet", "dataset.json")
+
+
+def test_dataset_is_valid_and_sensible(tiny_dataset: Path) -> None:
+    ds = read_dataset(tiny_dataset)
+    assert ds.meta.source == "sumo" and ds.meta.camera_mode == "static" and ds.meta.hz == 10.0
+    assert ds.meta.source_version.startswith("1.")
+    assert sum(len(v) for v in ds.meta.splits.values()) == 3
+    types = set(ds.agents.column("type").to_pylist())
+    assert types == {"pedestrian", "vehicle"}
+    tr = ds.tracks
+    assert pc.sum(tr["visible"]).as_py() > 0 and pc.sum(tr["in_image"]).as_py() > pc.sum(tr["visible"]).as_py()
+    err = np.hypot(tr["sensor_x"].to_numpy() - tr["world_x"].to_numpy(), tr["sensor_y"].to_numpy() - tr["world_y"].to_numpy())
+    assert 1.0 < np.sqrt(np.mean(err ** 2)) < 6.0, "GPS error of a few metres"
+    vis = tr.filter(tr["visible"])
+    cx = vis["box_x"].to_numpy() + vis["box_w"].to_numpy() / 2
+    assert ((cx >= 0) & (cx < 1280)).all()
+    assert ds.cameras.num_rows == 3 and set(ds.cameras["frame"].to_pylist()) == {-1}
+    assert ds.meta.config["visibility"]["max_occlusion"] == 0.5 and ds.meta.config["camera"]["width"] == 1280
+
+
+def test_same_seed_same_bytes_with_any_number_of_workers(tiny_dataset: Path, tiny_config: dict, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    generate(tiny_config, out, workers=2, progress=False)
+    for f in FILES:
+        assert (out / f).read_bytes() == (tiny_dataset / f).read_bytes(), f
+
+
+def test_other_seed_other_data(tiny_dataset: Path, tiny_config: dict, tmp_path: Path) -> None:
+    cfg = copy.deepcopy(tiny_config)
+    cfg["task"]["seed"] = 8
+    cfg["task"]["n_scenes"] = 3
+    out = tmp_path / "other"
+    generate(cfg, out, progress=False)
+    assert read_dataset(out).meta.content_hash != read_dataset(tiny_dataset).meta.content_hash
+
+
+@pytest.mark.parametrize(
+    "patch,match",
+    [
+        ({"task": {"n_scenes": 0}}, "task.n_scenes"),
+        ({"noise": {"gps": {"sigma_white_m": -1.0}}}, "noise.gps.sigma_white_m"),
+        ({"camera": {"mount_height_m": 0.0}}, "camera.mount_height_m"),
+        ({"camera": {"zoom": 2}}, "camera.zoom: unknown key"),
+        ({"sumo": {"grid_number": 1}}, "sumo.grid_number"),
+        ({"lidar": {}}, "lidar: unknown table"),
+        ({"windows": {"stride": 0}}, "windows.stride"),
+    ],
+)
+def test_bad_config_is_refused_with_the_key(tiny_config: dict, patch: dict, match: str, tmp_path: Path) -> None:
+    cfg = copy.deepcopy(tiny_config)
+    for table, values in patch.items():
+        if isinstance(cfg.get(table), dict) and values:
+            for k, v in values.items():
+                if isinstance(v, dict):
+                    cfg[table].setdefault(k, {}).update(v)
+                else:
+                    cfg[table][k] = v
+        else:
+            cfg[table] = values
+    with pytest.raises(ConfigError, match=match):
+        generate(cfg, tmp_path / "x", progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+def test_scene_seeds_and_splits() -> None:
+    seeds = [scene_seed(2024, i) for i in range(50)]
+    assert len(set(seeds)) == 50 and seeds == [scene_seed(2024, i) for i in range(50)]
+    sp = split_scenes([f"s{i}" for i in range(10)], (0.5, 0.1, 0.4))
+    assert [len(sp[k]) for k in ("train", "val", "test")] == [5, 1, 4]
+    assert parse_config({"task": {"name": "x"}}).camera.width == 1280

@@ -1,0 +1,85 @@
+"""Dataset storage: round trip, content hash, corruption and schema violations, atomicity."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from conftest import synthetic_dataset
+from oostraj_bench.errors import DataError
+from oostraj_bench.storage import Dataset, read_dataset, write_dataset
+
+
+def test_round_trip_and_hash(tmp_path: Path) -> None:
+    p = synthetic_dataset(tmp_path / "a")
+    ds = read_dataset(p)
+    assert ds.meta.content_hash and len(ds.meta.content_hash) == 64
+    assert ds.tracks.num_rows == 3 * 6 * 60 and ds.agents.num_rows == 18 and ds.cameras.num_rows == 3
+    q = synthetic_dataset(tmp_path / "b")
+    for f in ("agents.parquet", "tracks.parquet", "cameras.parquet", "dataset.json"):
+        assert (p / f).read_bytes() == (q / f).read_bytes(), f
+
+
+def test_corrupted_parquet_is_one_clear_error(tmp_path: Path) -> None:
+    p = synthetic_dataset(tmp_path / "a")
+    blob = bytearray((p / "tracks.parquet").read_bytes())
+    (p / "tracks.parquet").write_bytes(bytes(blob[: len(blob) // 2]))
+    with pytest.raises(DataError, match="tracks.parquet: not a readable Parquet file"):
+        read_dataset(p)
+
+
+def test_edited_parquet_fails_the_hash(tmp_path: Path) -> None:
+    p = synthetic_dataset(tmp_path / "a")
+    ds = read_dataset(p)
+    other = synthetic_dataset(tmp_path / "b", noise_m=1.0)
+    (p / "tracks.parquet").write_bytes((other / "tracks.parquet").read_bytes())
+    with pytest.raises(DataError, match="content_hash does not match"):
+        read_dataset(p)
+    assert ds.meta.content_hash != read_dataset(other).meta.content_hash
+
+
+def test_missing_files_and_bad_meta(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="dataset.json: not found"):
+        read_dataset(tmp_path)
+    p = synthetic_dataset(tmp_path / "a")
+    meta = json.loads((p / "dataset.json").read_text())
+    meta["source"] = "carla"
+    (p / "dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="source: expected one of"):
+        read_dataset(p)
+    (p / "dataset.json").write_text("{not json")
+    with pytest.raises(DataError, match="dataset.json: not valid JSON"):
+        read_dataset(p)
+
+
+def test_schema_violation_writes_nothing(tmp_path: Path) -> None:
+    ds = read_dataset(synthetic_dataset(tmp_path / "a"))
+    bad = Dataset(ds.meta, ds.agents, ds.tracks.drop_columns(["visible"]), ds.cameras)
+    with pytest.raises(DataError, match="missing column 'visible'"):
+        write_dataset(tmp_path / "out", bad)
+    assert not (tmp_path / "out").exists()
+    assert not [q for q in tmp_path.iterdir() if q.name.startswith(".out")], "no temporary left behind"
+    wrong = ds.tracks.set_column(ds.tracks.schema.get_field_index("frame"), "frame",
+                                 pa.array(np.zeros(ds.tracks.num_rows), pa.float64()))
+    with pytest.raises(DataError, match="column 'frame': expected type int32"):
+        write_dataset(tmp_path / "out", Dataset(ds.meta, ds.agents, wrong, ds.cameras))
+
+
+def test_split_overlap_is_refused(tmp_path: Path) -> None:
+    ds = read_dataset(synthetic_dataset(tmp_path / "a"))
+    ds.meta.splits["test"] = ds.meta.splits["test"] + ds.meta.splits["train"]
+    with pytest.raises(DataError, match="is in both"):
+        write_dataset(tmp_path / "out", ds)
+
+
+def test_existing_target_is_kept_unless_overwrite(tmp_path: Path) -> None:
+    p = synthetic_dataset(tmp_path / "a")
+    ds = read_dataset(p)
+    with pytest.raises(FileExistsError):
+        write_dataset(p, ds)
+    write_dataset(p, ds, overwrite=True)
+    assert read_dataset(p).meta.content_hash == ds.meta.content_hash

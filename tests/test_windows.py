@@ -1,0 +1,97 @@
+"""Windows: eligibility, context, determinism, and that Inputs carries no target truth."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from oostraj_bench.errors import ConfigError
+from oostraj_bench.config import from_dict
+from oostraj_bench.storage import read_dataset
+from oostraj_bench.windows import Inputs, WindowSpec, build_windows
+
+SPEC = WindowSpec(t_obs=20, t_pred=10, stride=10, max_context=3, min_context=2)
+
+
+def test_targets_are_the_out_of_sight_agents_and_context_the_visible(synth_path: Path) -> None:
+    ds = read_dataset(synth_path)
+    w = build_windows(ds, "test", SPEC, seed=0)
+    # 60 frames, windows of 30, stride 10: starts 0, 10, 20, 30. ped:4 is the only agent that is
+    # never visible and in front of the camera (ped:5 is behind it).
+    assert list(w.inputs.start) == [0, 10, 20, 30]
+    assert set(w.inputs.target_id) == {"ped:4"}
+    assert w.inputs.context_mask.sum(axis=1).tolist() == [3, 3, 3, 3]
+    assert w.inputs.target_sensor.shape == (4, 20, 2) and w.inputs.context_box.shape == (4, 3, 20, 4)
+    assert w.truth.box_obs.shape == (4, 20, 4) and w.truth.box_future.shape == (4, 10, 4)
+    assert np.isfinite(w.truth.box_obs).all() and np.isfinite(w.truth.box_future).all()
+    assert w.truth.camera_P.shape == (4, 30, 3, 4)
+    assert set(w.truth.reason) == {"fov"}
+    assert w.inputs.dt == pytest.approx(0.1) and w.inputs.horizon == 10 and w.inputs.image_size == (1280, 720)
+
+
+def test_windows_are_deterministic_and_seeded(synth_path: Path) -> None:
+    ds = read_dataset(synth_path)
+    a = build_windows(ds, "test", SPEC, seed=3)
+    b = build_windows(ds, "test", SPEC, seed=3)
+    for f in dataclasses.fields(Inputs):
+        va, vb = getattr(a.inputs, f.name), getattr(b.inputs, f.name)
+        if isinstance(va, np.ndarray):
+            assert np.array_equal(va, vb), f.name
+    # 4 context candidates, 3 slots: the choice depends on the seed.
+    picks = {tuple(build_windows(ds, "test", SPEC, seed=s).inputs.context_sensor[0, :, 0, 0]) for s in range(8)}
+    assert len(picks) > 1
+
+
+def test_inputs_carry_no_target_truth(synth_path: Path) -> None:
+    ds = read_dataset(synth_path)
+    w = build_windows(ds, "test", SPEC, seed=0)
+    names = {f.name for f in dataclasses.fields(Inputs)}
+    assert not {"box_obs", "box_future", "world_obs", "world_future", "camera_P", "reason"} & names
+    inputs_arrays = [getattr(w.inputs, n) for n in names if isinstance(getattr(w.inputs, n), np.ndarray)
+                     and getattr(w.inputs, n).dtype.kind == "f"]
+    truth_values = [w.truth.box_obs, w.truth.box_future, w.truth.world_obs, w.truth.world_future]
+    for arr in inputs_arrays:
+        flat = set(np.round(arr.ravel(), 4).tolist())
+        for tv in truth_values:
+            # No target truth value (target boxes / world track) appears in what the model sees;
+            # the noise-free synthetic sensor equals the truth there, so test boxes only.
+            if tv is w.truth.box_obs or tv is w.truth.box_future:
+                assert not (set(np.round(tv.ravel(), 4).tolist()) & flat - {0.0})
+
+
+def test_scene_splits_do_not_share_scenes(tiny_dataset: Path) -> None:
+    ds = read_dataset(tiny_dataset)
+    spec = WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6)
+    seen = {}
+    for split in ("train", "val", "test"):
+        for sid in set(build_windows(ds, split, spec, seed=7).inputs.scene_id):
+            assert seen.setdefault(sid, split) == split
+
+
+def test_sumo_windows_respect_eligibility(tiny_dataset: Path) -> None:
+    ds = read_dataset(tiny_dataset)
+    w = build_windows(ds, "train", WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6), seed=7)
+    assert len(w) > 0
+    W, H = w.inputs.image_size
+    c = w.truth.box_obs[..., :2] + w.truth.box_obs[..., 2:] / 2
+    assert np.isfinite(w.truth.box_obs).all()
+    assert (c[..., 0] >= -W).all() and (c[..., 0] <= 2 * W).all() and (c[..., 1] >= -H).all() and (c[..., 1] <= 2 * H).all()
+    assert set(w.truth.reason) <= {"fov", "range", "occlusion"}
+    m = w.inputs.context_mask
+    assert (m.sum(axis=1) >= 2).all()
+    ctx = w.inputs.context_box[m]
+    cc = ctx[..., :2] + ctx[..., 2:] / 2
+    assert ((cc[..., 0] >= 0) & (cc[..., 0] < W) & (cc[..., 1] >= 0) & (cc[..., 1] < H)).all(), "context is in view"
+    assert np.nanmedian(w.truth.noise_rms) > 0.5
+
+
+def test_window_spec_validation() -> None:
+    with pytest.raises(ConfigError, match="windows.t_obs"):
+        WindowSpec(t_obs=1)
+    with pytest.raises(ConfigError, match="windows.min_context"):
+        WindowSpec(max_context=2, min_context=3)
+    with pytest.raises(ConfigError, match="windows.horizon: unknown key"):
+        from_dict(WindowSpec, {"horizon": 3}, "windows")

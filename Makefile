@@ -39,7 +39,13 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.geometric:HomographyCV
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.geometric:HomographyCV --config baselines/configs/homography_dlt.toml \
+		--name HomographyCV-dlt
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.constant:SensorConstant
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.constant:SensorConstant --config baselines/configs/sensor_position.toml \
+		--name SensorConstant-position
 	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md
 
 clean:

@@ -32,9 +32,13 @@ class SensorConstant:
     Args:
         mode: ``position`` or ``velocity``.
         velocity_window: frames of the raw track used for the velocity.
+        homography: ``pinhole`` or ``dlt``, as in :class:`baselines.geometric.HomographyCV`.
     """
 
-    def __init__(self, mode: str = "velocity", velocity_window: int = 20) -> None:
+    def __init__(self, mode: str = "velocity", velocity_window: int = 20, homography: str = "pinhole") -> None:
+        if homography not in ("pinhole", "dlt"):
+            raise TypeError(f"homography: expected 'pinhole' or 'dlt', got {homography!r}")
+        self.homography = homography
         if mode not in MODES:
             raise TypeError(f"mode: expected one of {MODES}, got {mode!r}")
         if not (isinstance(velocity_window, int) and velocity_window >= 2):
@@ -46,7 +50,7 @@ class SensorConstant:
         """Nothing to learn."""
 
     def predict(self, inputs: Inputs) -> Prediction:
-        H = window_homographies(inputs)
+        H = window_homographies(inputs, self.homography)
         lines, cap = size_lines(inputs), max_sizes(inputs)
         raw = inputs.target_sensor.astype(np.float64)
         v = linear_velocity(raw, inputs.dt, self.velocity_window) if self.mode == "velocity" else np.zeros((len(raw), 2))

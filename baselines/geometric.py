@@ -40,11 +40,11 @@ class HomographyCV:
     Args:
         smooth_degree: degree of the polynomial fitted to the observed sensor track.
         velocity_window: frames at the end of the smoothed track used for the velocity.
-        homography: ``pinhole`` (a camera with unknown focal length and pose) or ``dlt`` (a free
-            homography).
+        homography: ``pinhole`` (a camera with unknown focal length and pose, the default) or
+            ``dlt`` (a free homography).
     """
 
-    def __init__(self, smooth_degree: int = 2, velocity_window: int = 30, homography: str = "dlt") -> None:
+    def __init__(self, smooth_degree: int = 2, velocity_window: int = 30, homography: str = "pinhole") -> None:
         if not (isinstance(smooth_degree, int) and 0 <= smooth_degree <= 6):
             raise TypeError(f"smooth_degree: expected an integer in [0, 6], got {smooth_degree!r}")
         if not (isinstance(velocity_window, int) and velocity_window >= 2):

@@ -31,10 +31,13 @@ class VisibilityConfig:
         require(2 <= self.grid <= 16, "visibility.grid", "an integer in [2, 16]", self.grid)
 
 
-def _padded(frame: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row indices of ``sel`` grouped by frame into a (G, n_max) array (-1 = empty), and the frames."""
+def _padded(frame: np.ndarray, sel: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of ``sel`` grouped by frame into a (G, n_max) array (-1 = empty), and the frames.
+
+    Within a frame, rows where ``first`` holds come first.
+    """
     rows = np.flatnonzero(sel)
-    order = rows[np.argsort(frame[rows], kind="stable")]
+    order = rows[np.lexsort((~first[rows], frame[rows]))]
     f = frame[order]
     uniq, start, count = np.unique(f, return_index=True, return_counts=True)
     n_max = int(count.max()) if count.size else 0
@@ -46,9 +49,12 @@ def _padded(frame: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def occlusion_fraction(
     box: np.ndarray, depth: np.ndarray, frame: np.ndarray, width: int, height: int, grid: int = 5,
-    chunk: int = 128,
+    chunk: int = 128, targets: np.ndarray | None = None,
 ) -> np.ndarray:
     """(M,) occluded fraction of each row's box; NaN where the box misses the image or is NaN.
+
+    Only rows where ``targets`` (M,) holds get a value (default: all); every box on the image
+    occludes.
 
     Args:
         box: (M, 4) boxes ``[x_min, y_min, w, h]`` px (NaN behind the camera).
@@ -67,27 +73,34 @@ def occlusion_fraction(
         onimg = np.isfinite(box).all(axis=1) & (x1 > x0) & (y1 > y0)
     if not onimg.any():
         return out
-    g, _ = _padded(frame, onimg)
-    u = (np.arange(grid) + 0.5) / grid
+    want = onimg if targets is None else onimg & targets
+    if not want.any():
+        return out
+    g, _ = _padded(frame, onimg, want)
     n_max = g.shape[1]
-    chunk = max(1, min(chunk, int(2e7 // max(1, n_max * n_max * grid * grid))))
+    n_t = int(np.max(np.sum(np.where(g >= 0, want[np.maximum(g, 0)], False), axis=1)))
+    u = ((np.arange(grid) + 0.5) / grid).astype(np.float32)
+    chunk = max(1, min(chunk, int(2e7 // max(1, n_t * n_max * grid * grid))))
+    x0, y0, x1, y1 = (a.astype(np.float32) for a in (x0, y0, x1, y1))
     for c0 in range(0, len(g), chunk):
-        idx = g[c0:c0 + chunk]                       # (C, n)
+        idx = g[c0:c0 + chunk]                       # (C, n): all boxes on the image (occluders)
         valid = idx >= 0
         j = np.where(valid, idx, 0)
         bx0, by0, bx1, by1, d = x0[j], y0[j], x1[j], y1[j], np.where(valid, depth[j], np.inf)
-        px = bx0[..., None, None] + (bx1 - bx0)[..., None, None] * u[None, None, :, None]   # (C, n, g, 1)
-        py = by0[..., None, None] + (by1 - by0)[..., None, None] * u[None, None, None, :]   # (C, n, 1, g)
-        px = np.broadcast_to(px, px.shape[:2] + (grid, grid)).reshape(px.shape[0], px.shape[1], -1)
-        py = np.broadcast_to(py, py.shape[:2] + (grid, grid)).reshape(py.shape[0], py.shape[1], -1)
-        # inside[c, i, p, k]: sample p of agent i lies in the box of agent k, which is nearer.
-        nearer = (d[:, None, :] < d[:, :, None]) & valid[:, None, :]                        # (C, i, k)
+        ti = idx[:, :n_t]                            # (C, i): the targets come first in a frame
+        tv = (ti >= 0) & want[np.maximum(ti, 0)]
+        px = bx0[:, :n_t, None, None] + (bx1 - bx0)[:, :n_t, None, None] * u[None, None, :, None]   # (C, i, g, 1)
+        py = by0[:, :n_t, None, None] + (by1 - by0)[:, :n_t, None, None] * u[None, None, None, :]   # (C, i, 1, g)
+        px = np.broadcast_to(px, px.shape[:2] + (grid, grid)).reshape(px.shape[0], n_t, -1)
+        py = np.broadcast_to(py, py.shape[:2] + (grid, grid)).reshape(py.shape[0], n_t, -1)
+        # inside[c, i, p, k]: sample p of target i lies in the box of agent k, which is nearer.
+        nearer = (d[:, None, :] < d[:, :n_t, None]) & valid[:, None, :]                     # (C, i, k)
         inside = (
             (px[..., None] >= bx0[:, None, None, :]) & (px[..., None] <= bx1[:, None, None, :])
             & (py[..., None] >= by0[:, None, None, :]) & (py[..., None] <= by1[:, None, None, :])
         )
         covered = (inside & nearer[:, :, None, :]).any(axis=-1).mean(axis=-1)              # (C, i)
-        out[idx[valid]] = covered[valid]
+        out[ti[tv]] = covered[tv]
     return out
 
 
@@ -98,7 +111,7 @@ def visibility(
     c = box_centers(box)
     with np.errstate(invalid="ignore"):
         in_image = np.isfinite(box).all(axis=1) & (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
-    occ = occlusion_fraction(box, depth, frame, width, height, cfg.grid)
+    occ = occlusion_fraction(box, depth, frame, width, height, cfg.grid, targets=in_image)
     with np.errstate(invalid="ignore"):
         visible = in_image & (depth <= cfg.max_range_m) & (np.nan_to_num(occ, nan=1.0) < cfg.max_occlusion)
     occ = np.where(in_image, occ, np.nan)

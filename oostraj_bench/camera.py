@@ -144,12 +144,17 @@ def project_boxes(
     Also returns the depth (...,) metres of each box's footprint centre (mean of bottom corners),
     used to order agents front to back.
     """
-    uv, z = project_points(corners, K, R, t)
+    cam = to_camera(np.asarray(corners, dtype=np.float64), R, t)
+    z = cam[..., 2]
     behind = np.any(z <= NEAR_PLANE_M, axis=-1)
-    with np.errstate(invalid="ignore"):
-        lo = uv.min(axis=-2)
-        hi = uv.max(axis=-2)
-    box = np.concatenate([lo, hi - lo], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / z
+        xn, yn = cam[..., 0] * inv, cam[..., 1] * inv
+        u = K[0, 0] * xn + K[0, 1] * yn + K[0, 2]
+        v = K[1, 1] * yn + K[1, 2]
+        x0, x1 = u.min(axis=-1), u.max(axis=-1)
+        y0, y1 = v.min(axis=-1), v.max(axis=-1)
+    box = np.stack([x0, y0, x1 - x0, y1 - y0], axis=-1)
     box[behind] = np.nan
     depth = z[..., :4].mean(axis=-1)
     return box, depth

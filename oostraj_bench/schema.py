@@ -149,6 +149,6 @@ def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
     missing = [n for n in schema.names if n not in columns]
     if missing:
         raise DataError(f"{kind}: missing column {missing[0]!r}")
-    arrays = [pa.array(np.asarray(columns[f.name]), type=f.type) if f.type != pa.string()
-              else pa.array([str(v) for v in columns[f.name]], type=pa.string()) for f in schema]
+    arrays = [pa.array(np.asarray(columns[f.name], dtype=object if f.type == pa.string() else None), type=f.type)
+              for f in schema]
     return pa.Table.from_arrays(arrays, schema=schema)

@@ -1,0 +1,142 @@
+"""Performance benchmarks, printed as ratios against a baseline measured in the same run.
+
+1. Generation of the mini task's scenes against bare libsumo stepping of the same scenarios
+   (same network, same demand, same steps, no subscriptions, no recording). Two ratios:
+   ``stepping``: bare stepping time / (recording + camera + visibility + noise + writing), and
+   ``with scenario``: the same with SUMO's scenario building (netgenerate, randomTrips,
+   duarouter) on both sides. Target: >= 0.5, i.e. camera, noise, visibility and writing cost
+   no more than the simulation.
+2. The paper metrics (MSE-D, MSE-P, SUM) over 100,000 windows against plain numpy computing the
+   same MSE. Target: >= 0.5.
+3. Full scoring of 100,000 windows (every metric, strata, 1,000 scene-bootstrap resamples).
+
+Run: ``make bench`` (or ``python benchmarks/run.py``).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+
+def bench_generation(n_scenes: int = 3) -> dict[str, float]:
+    from generators.pipeline import parse_config, scene_seed, scene_tables
+    from generators.sumo_grid import build_scenario, record, step_bare
+    from oostraj_bench.schema import table_from_columns
+    from oostraj_bench.storage import parquet_bytes
+    from oostraj_bench.tasks import default_registry, read_task_config
+
+    cfg = parse_config(read_task_config(default_registry().get("synth-urban-static-mini")))
+    t_build = t_bare = t_gen = 0.0
+    frames = 0
+    for i in range(n_scenes):
+        seed = scene_seed(cfg.task.seed, i)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            files = build_scenario(cfg.sumo, seed, Path(tmp))
+            t1 = time.perf_counter()
+            step_bare(files, cfg.sumo, seed)
+            t2 = time.perf_counter()
+            rec = record(files, cfg.sumo, seed)
+            cols = scene_tables(rec, cfg, f"s{i:04d}", seed)
+            tables = {k: table_from_columns(k, v) for k, v in cols.items()}
+            for tb in tables.values():
+                parquet_bytes(tb)
+            t3 = time.perf_counter()
+        t_build += t1 - t0
+        t_bare += t2 - t1
+        t_gen += t3 - t2
+        frames += rec.n_frames
+    return {
+        "scenes": n_scenes,
+        "frames": frames,
+        "build_s": t_build,
+        "bare_step_s": t_bare,
+        "generate_s": t_gen,
+        "ratio_stepping": t_bare / t_gen,
+        "ratio_with_scenario": (t_build + t_bare) / (t_build + t_gen),
+    }
+
+
+def bench_metrics(n: int = 100_000, T: int = 100) -> dict[str, float]:
+    from oostraj_bench import metrics as M
+
+    rng = np.random.default_rng(0)
+    true_o = rng.uniform(0, 1280, (n, T, 4)).astype(np.float32)
+    true_f = rng.uniform(0, 1280, (n, T, 4)).astype(np.float32)
+    den = true_o + rng.normal(0, 30, true_o.shape).astype(np.float32)
+    fut = true_f + rng.normal(0, 30, true_f.shape).astype(np.float32)
+
+    def plain():
+        d = ((den.astype(np.float64) - true_o) ** 2).mean(axis=(1, 2)) / 2048.0
+        p = ((np.concatenate([den, fut], 1).astype(np.float64) - np.concatenate([true_o, true_f], 1)) ** 2).mean(axis=(1, 2)) / 2048.0
+        return d.mean(), p.mean(), (d + p).mean()
+
+    def ours():
+        d = M.mse_d(den, true_o)
+        p = M.mse_p(den, fut, true_o, true_f)
+        return d.mean(), p.mean(), (d + p).mean()
+
+    def best(fn, k=3):
+        ts = []
+        for _ in range(k):
+            t0 = time.perf_counter()
+            out = fn()
+            ts.append(time.perf_counter() - t0)
+        return min(ts), out
+
+    t_plain, a = best(plain)
+    t_ours, b = best(ours)
+    assert np.allclose(a, b, rtol=1e-9), (a, b)
+    return {"windows": n, "numpy_s": t_plain, "ours_s": t_ours, "ratio": t_plain / t_ours}
+
+
+def bench_scoring(n: int = 100_000, T: int = 100, n_scenes: int = 200) -> dict[str, float]:
+    from oostraj_bench.protocol import Prediction
+    from oostraj_bench.scoring import score
+    from oostraj_bench.windows import Inputs, Truth
+
+    rng = np.random.default_rng(1)
+    box = rng.uniform(0, 1000, (n, 2 * T, 4)).astype(np.float32)
+    box[..., 2:] = np.abs(box[..., 2:]) * 0.1 + 5
+    pred = box + rng.normal(0, 20, box.shape).astype(np.float32)
+    N = 2
+    inputs = Inputs(
+        target_sensor=np.zeros((n, T, 2), np.float32), target_sensor_nearest=np.zeros((n, T, 2), np.float32),
+        target_type=rng.choice(np.array(["pedestrian", "vehicle"], dtype=object), n),
+        context_sensor=np.zeros((n, N, T, 2), np.float32), context_box=np.zeros((n, N, T, 4), np.float32),
+        context_mask=rng.random((n, N)) < 0.8, context_type=np.full((n, N), "pedestrian", dtype=object),
+        dt=0.1, horizon=T, image_size=(1280, 720),
+        scene_id=np.array([f"s{i % n_scenes:04d}" for i in range(n)], dtype=object),
+        start=np.zeros(n, np.int64), target_id=np.array([str(i) for i in range(n)], dtype=object),
+    )
+    truth = Truth(box_obs=box[:, :T], box_future=box[:, T:], world_obs=np.zeros((n, T, 2), np.float32),
+                  world_future=np.zeros((n, T, 2), np.float32), camera_P=None,
+                  reason=rng.choice(np.array(["fov", "range", "occlusion"], dtype=object), n),
+                  noise_rms=rng.uniform(0, 6, n))
+    p = Prediction(pred[:, :T].astype(np.float64), pred[:, T:].astype(np.float64))
+    t0 = time.perf_counter()
+    score(p, inputs, truth, n_boot=1000)
+    return {"windows": n, "scenes": n_scenes, "score_s": time.perf_counter() - t0}
+
+
+def main() -> None:
+    g = bench_generation()
+    print(f"generation  {g['scenes']} mini scenes, {g['frames']} frames: scenario build {g['build_s']:.2f} s, "
+          f"bare libsumo stepping {g['bare_step_s']:.2f} s, full generation (record + camera + visibility + noise + "
+          f"Parquet) {g['generate_s']:.2f} s")
+    print(f"generation  ratio stepping       = {g['ratio_stepping']:.2f}  (target >= 0.5)")
+    print(f"generation  ratio with scenario  = {g['ratio_with_scenario']:.2f}  (target >= 0.5)")
+    m = bench_metrics()
+    print(f"metrics     {m['windows']} windows: plain numpy {m['numpy_s']:.3f} s, oostraj_bench.metrics {m['ours_s']:.3f} s, "
+          f"ratio = {m['ratio']:.2f}  (target >= 0.5)")
+    s = bench_scoring()
+    print(f"scoring     {s['windows']} windows, {s['scenes']} scenes, all metrics + strata + 1000 bootstrap: {s['score_s']:.2f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""The geometric baselines recover exact geometry on noise-free data, and smoothing helps under noise."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.constant import SensorConstant
+from baselines.geometric import HomographyCV, polynomial_smooth
+from conftest import synthetic_dataset
+from oostraj_bench import metrics as M
+from oostraj_bench.protocol import validate_prediction
+from oostraj_bench.storage import read_dataset
+from oostraj_bench.windows import WindowSpec, build_windows
+
+SPEC = WindowSpec(t_obs=20, t_pred=10, stride=10, max_context=4, min_context=2)
+
+
+def _windows(path: Path):
+    return build_windows(read_dataset(path), "test", SPEC, seed=0)
+
+
+@pytest.mark.parametrize("model", [HomographyCV(), HomographyCV(homography="pinhole"), SensorConstant()])
+def test_exact_on_noise_free_straight_lines(tmp_path: Path, model) -> None:
+    w = _windows(synthetic_dataset(tmp_path / "clean", n_frames=60))
+    model.fit(w)
+    pred = validate_prediction(model.predict(w.inputs), w.inputs, "test")
+    # Exact up to the box model: a bounding rectangle's bottom centre is not exactly the
+    # projected footprint centre, and sizes come from a line fitted to other agents.
+    assert M.ade(pred.denoised_box, w.truth.box_obs).max() < 6.0
+    assert M.ade(pred.future_box, w.truth.box_future).max() < 6.0
+    assert M.mean_iou(pred.denoised_box, w.truth.box_obs).min() > 0.4
+
+
+def test_constant_position_lags_a_moving_target(tmp_path: Path) -> None:
+    spec = WindowSpec(t_obs=20, t_pred=60, stride=10, max_context=4, min_context=2)
+    w = build_windows(read_dataset(synthetic_dataset(tmp_path / "clean", n_frames=100)), "test", spec, seed=0)
+    still = SensorConstant(mode="position").predict(w.inputs)
+    moving = SensorConstant(mode="velocity").predict(w.inputs)
+    assert M.fde(still.future_box, w.truth.box_future).mean() > 2 * M.fde(moving.future_box, w.truth.box_future).mean()
+
+
+def test_smoothing_reduces_sensor_noise(tmp_path: Path) -> None:
+    w = _windows(synthetic_dataset(tmp_path / "noisy", n_frames=60, noise_m=0.5, seed=3))
+    raw = SensorConstant().predict(w.inputs)
+    smooth = HomographyCV().predict(w.inputs)
+    assert M.ade(smooth.denoised_box, w.truth.box_obs).mean() < M.ade(raw.denoised_box, w.truth.box_obs).mean()
+
+
+def test_polynomial_smooth_keeps_polynomials() -> None:
+    t = np.linspace(0, 1, 30)
+    xy = np.stack([1 + 2 * t + 3 * t ** 2, 5 - t], axis=-1)[None]
+    np.testing.assert_allclose(polynomial_smooth(xy, 2), xy, atol=1e-9)
+
+
+def test_bad_config_is_refused() -> None:
+    with pytest.raises(TypeError, match="mode"):
+        SensorConstant(mode="teleport")
+    with pytest.raises(TypeError, match="homography"):
+        HomographyCV(homography="magic")

@@ -13,15 +13,7 @@ import numpy as np
 from oostraj_bench.protocol import Prediction
 from oostraj_bench.windows import Inputs, WindowSet
 
-from baselines.image_geometry import (
-    boxes_from_feet,
-    extrapolate,
-    linear_velocity,
-    max_sizes,
-    project,
-    size_lines,
-    window_homographies,
-)
+from baselines.image_geometry import extrapolate, linear_velocity, render_boxes, window_homographies
 
 MODES = ("position", "velocity")
 
@@ -51,10 +43,8 @@ class SensorConstant:
 
     def predict(self, inputs: Inputs) -> Prediction:
         H = window_homographies(inputs, self.homography)
-        lines, cap = size_lines(inputs), max_sizes(inputs)
         raw = inputs.target_sensor.astype(np.float64)
         v = linear_velocity(raw, inputs.dt, self.velocity_window) if self.mode == "velocity" else np.zeros((len(raw), 2))
         future = extrapolate(raw[:, -1], v, inputs.horizon, inputs.dt)
-        den = boxes_from_feet(project(H, raw, inputs.image_size), lines, cap)
-        fut = boxes_from_feet(project(H, future, inputs.image_size), lines, cap)
+        den, fut = render_boxes(inputs, H, raw, future)
         return Prediction(denoised_box=den, future_box=fut, denoised_world=raw)

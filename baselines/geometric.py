@@ -14,15 +14,7 @@ import numpy as np
 from oostraj_bench.protocol import Prediction
 from oostraj_bench.windows import Inputs, WindowSet
 
-from baselines.image_geometry import (
-    boxes_from_feet,
-    extrapolate,
-    linear_velocity,
-    max_sizes,
-    project,
-    size_lines,
-    window_homographies,
-)
+from baselines.image_geometry import extrapolate, linear_velocity, render_boxes, window_homographies
 
 
 def polynomial_smooth(xy: np.ndarray, degree: int) -> np.ndarray:
@@ -60,10 +52,8 @@ class HomographyCV:
 
     def predict(self, inputs: Inputs) -> Prediction:
         H = window_homographies(inputs, self.homography)
-        lines, cap = size_lines(inputs), max_sizes(inputs)
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, inputs.dt, self.velocity_window)
         future = extrapolate(world[:, -1], v, inputs.horizon, inputs.dt)
-        den = boxes_from_feet(project(H, world, inputs.image_size), lines, cap)
-        fut = boxes_from_feet(project(H, future, inputs.image_size), lines, cap)
+        den, fut = render_boxes(inputs, H, world, future)
         return Prediction(denoised_box=den, future_box=fut, denoised_world=world)

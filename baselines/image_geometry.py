@@ -181,3 +181,15 @@ def extrapolate(last: np.ndarray, velocity: np.ndarray, horizon: int, dt: float)
     """(B, horizon, 2) constant-velocity future from the last point (B, 2) and velocity (B, 2)."""
     k = np.arange(1, horizon + 1)[None, :, None] * dt
     return last[:, None, :] + velocity[:, None, :] * k
+
+
+def render_boxes(inputs: Inputs, H: np.ndarray, obs_xy: np.ndarray, future_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes (B, T_obs, 4) and (B, T_pred, 4) px for ground tracks (B, T_obs, 2) / (B, T_pred, 2) m.
+
+    The tracks are projected through the per-window homographies ``H`` (B, 3, 3) and the boxes
+    sized by :func:`size_lines`, capped by :func:`max_sizes`.
+    """
+    lines, cap = size_lines(inputs), max_sizes(inputs)
+    den = boxes_from_feet(project(H, obs_xy, inputs.image_size), lines, cap)
+    fut = boxes_from_feet(project(H, future_xy, inputs.image_size), lines, cap)
+    return den, fut

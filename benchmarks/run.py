@@ -1,11 +1,12 @@
 """Performance benchmarks, printed as ratios against a baseline measured in the same run.
 
 1. Generation of the mini task's scenes against bare libsumo stepping of the same scenarios
-   (same network, same demand, same steps, no subscriptions, no recording). Two ratios:
-   ``stepping``: bare stepping time / (recording + camera + visibility + noise + writing), and
-   ``with scenario``: the same with SUMO's scenario building (netgenerate, randomTrips,
-   duarouter) on both sides. Target: >= 0.5, i.e. camera, noise, visibility and writing cost
-   no more than the simulation.
+   (same network, same demand, same steps, no subscriptions, no recording). Target: >= 0.5,
+   i.e. camera, noise, visibility and writing cost no more than the simulation. Three ratios:
+   ``full``: bare stepping / (recording + camera + visibility + noise + writing);
+   ``annotation``: bare stepping / (bare stepping + camera + visibility + noise + writing), the
+   target's own reading; ``with scenario``: the full ratio with SUMO's scenario building
+   (netgenerate, randomTrips, duarouter) on both sides.
 2. The paper metrics (MSE-D, MSE-P, SUM) over 100,000 windows against plain numpy computing the
    same MSE. Target: >= 0.5.
 3. Full scoring of 100,000 windows (every metric, strata, 1,000 scene-bootstrap resamples).
@@ -23,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 
 
-def bench_generation(n_scenes: int = 3) -> dict[str, float]:
+def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
     from generators.pipeline import parse_config, scene_seed, scene_tables
     from generators.sumo_grid import build_scenario, record, step_bare
     from oostraj_bench.schema import table_from_columns
@@ -31,7 +32,8 @@ def bench_generation(n_scenes: int = 3) -> dict[str, float]:
     from oostraj_bench.tasks import default_registry, read_task_config
 
     cfg = parse_config(read_task_config(default_registry().get("synth-urban-static-mini")))
-    t_build = t_bare = t_gen = 0.0
+    n_scenes = n_scenes or cfg.task.n_scenes
+    t = {"build": 0.0, "bare": 0.0, "record": 0.0, "annotate": 0.0}
     frames = 0
     for i in range(n_scenes):
         seed = scene_seed(cfg.task.seed, i)
@@ -42,23 +44,22 @@ def bench_generation(n_scenes: int = 3) -> dict[str, float]:
             step_bare(files, cfg.sumo, seed)
             t2 = time.perf_counter()
             rec = record(files, cfg.sumo, seed)
-            cols = scene_tables(rec, cfg, f"s{i:04d}", seed)
-            tables = {k: table_from_columns(k, v) for k, v in cols.items()}
-            for tb in tables.values():
-                parquet_bytes(tb)
             t3 = time.perf_counter()
-        t_build += t1 - t0
-        t_bare += t2 - t1
-        t_gen += t3 - t2
+            cols = scene_tables(rec, cfg, f"s{i:04d}", seed)
+            for kind, c in cols.items():
+                parquet_bytes(table_from_columns(kind, c))
+            t4 = time.perf_counter()
+        for k, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            t[k] += dt
         frames += rec.n_frames
+    gen = t["record"] + t["annotate"]
     return {
         "scenes": n_scenes,
         "frames": frames,
-        "build_s": t_build,
-        "bare_step_s": t_bare,
-        "generate_s": t_gen,
-        "ratio_stepping": t_bare / t_gen,
-        "ratio_with_scenario": (t_build + t_bare) / (t_build + t_gen),
+        **{f"{k}_s": v for k, v in t.items()},
+        "ratio_full": t["bare"] / gen,
+        "ratio_annotation": t["bare"] / (t["bare"] + t["annotate"]),
+        "ratio_with_scenario": (t["build"] + t["bare"]) / (t["build"] + gen),
     }
 
 
@@ -127,9 +128,10 @@ def bench_scoring(n: int = 100_000, T: int = 100, n_scenes: int = 200) -> dict[s
 def main() -> None:
     g = bench_generation()
     print(f"generation  {g['scenes']} mini scenes, {g['frames']} frames: scenario build {g['build_s']:.2f} s, "
-          f"bare libsumo stepping {g['bare_step_s']:.2f} s, full generation (record + camera + visibility + noise + "
-          f"Parquet) {g['generate_s']:.2f} s")
-    print(f"generation  ratio stepping       = {g['ratio_stepping']:.2f}  (target >= 0.5)")
+          f"bare libsumo stepping {g['bare_s']:.2f} s, recording {g['record_s']:.2f} s, camera + visibility + "
+          f"noise + Parquet {g['annotate_s']:.2f} s")
+    print(f"generation  ratio full           = {g['ratio_full']:.2f}  (target >= 0.5)")
+    print(f"generation  ratio annotation     = {g['ratio_annotation']:.2f}  (target >= 0.5)")
     print(f"generation  ratio with scenario  = {g['ratio_with_scenario']:.2f}  (target >= 0.5)")
     m = bench_metrics()
     print(f"metrics     {m['windows']} windows: plain numpy {m['numpy_s']:.3f} s, oostraj_bench.metrics {m['ours_s']:.3f} s, "

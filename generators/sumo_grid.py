@@ -21,6 +21,7 @@ Everything is deterministic in ``seed`` (the seed is passed to every tool and to
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import subprocess
@@ -28,7 +29,7 @@ import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -520,6 +521,28 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+@contextlib.contextmanager
+def _simulation(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> Iterator[Any]:
+    """A started libsumo simulation; any libsumo failure becomes a GenerationError naming the seed.
+
+    libsumo runs one simulation per process: it is always closed on the way out.
+    """
+    import libsumo
+
+    try:
+        libsumo.start(_sumo_args(files, cfg, seed))
+        yield libsumo
+    except GenerationError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - libsumo raises several exception types
+        raise GenerationError(f"sumo failed (seed {seed}): {_one_line(exc)}") from None
+    finally:
+        try:
+            libsumo.close()
+        except Exception:  # noqa: BLE001 - nothing was started
+            pass
+
+
 def step_bare(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> int:
     """Timing baseline: start SUMO as :func:`record` does and step it without recording.
 
@@ -534,26 +557,14 @@ def step_bare(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> int:
     Raises:
         GenerationError: SUMO failed (the message names the seed).
     """
-    import libsumo
-
     _check_seed(seed)
     n_steps = cfg.warmup_steps + cfg.n_frames
     taken = 0
-    try:
-        libsumo.start(_sumo_args(files, cfg, seed))
+    with _simulation(files, cfg, seed) as libsumo:
         step = libsumo.simulationStep
         for _ in range(n_steps):
             step()
             taken += 1
-    except GenerationError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - libsumo raises several exception types
-        raise GenerationError(f"sumo failed (seed {seed}): {_one_line(exc)}") from None
-    finally:
-        try:
-            libsumo.close()
-        except Exception:  # noqa: BLE001 - nothing was started
-            pass
     return taken
 
 
@@ -574,7 +585,6 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
     Raises:
         GenerationError: SUMO failed (the message names the seed).
     """
-    import libsumo
     from libsumo import constants as tc
 
     pos_key = tc.VAR_POSITION
@@ -594,13 +604,11 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
     a_dims: list[tuple[float, float, float]] = []
     # Per-row values.
     r_agent: list[int] = []
-    r_frame: list[int] = []
-    r_x: list[float] = []
-    r_y: list[float] = []
+    r_frame: list[tuple[int, int]] = []  # (frame, rows recorded in it), per domain
+    r_pos: list[tuple[float, float]] = []
     r_angle: list[float] = []
 
-    try:
-        libsumo.start(_sumo_args(files, cfg, seed))
+    with _simulation(files, cfg, seed) as libsumo:
         version = _sumo_version(libsumo)
         step = libsumo.simulationStep
         for _ in range(cfg.warmup_steps):
@@ -639,27 +647,17 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
                             )
                         )
                 r_agent.extend(map(idx.__getitem__, results))
-                r_frame.extend([frame] * len(results))
-                for res in results.values():
-                    p = res[pos_key]
-                    r_x.append(p[0])
-                    r_y.append(p[1])
-                    r_angle.append(res[ang_key])
-    except GenerationError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - libsumo raises several exception types
-        raise GenerationError(f"sumo failed (seed {seed}): {_one_line(exc)}") from None
-    finally:
-        try:
-            libsumo.close()
-        except Exception:  # noqa: BLE001 - nothing was started
-            pass
+                r_frame.append((frame, len(results)))
+                vals = results.values()
+                r_pos.extend([v[pos_key] for v in vals])
+                r_angle.extend([v[ang_key] for v in vals])
 
     # Ties in first appearance between the two domains: both were sorted by id within their
     # domain; re-sort agents by (first frame, agent id) so the order is global.
     n_agents = len(a_ids)
     row_agent = np.asarray(r_agent, dtype=np.int64)
-    row_frame = np.asarray(r_frame, dtype=np.int64)
+    fr = np.asarray(r_frame, dtype=np.int64).reshape(-1, 2)
+    row_frame = np.repeat(fr[:, 0], fr[:, 1])
     first = np.full(n_agents, np.iinfo(np.int64).max, dtype=np.int64)
     np.minimum.at(first, row_agent, row_frame)
     ids = np.asarray(a_ids, dtype=str)
@@ -675,8 +673,8 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
     rows = np.lexsort((row_frame, row_agent))
     row_agent = row_agent[rows]
     row_frame = row_frame[rows]
-    fx = np.asarray(r_x, dtype=np.float64)[rows]
-    fy = np.asarray(r_y, dtype=np.float64)[rows]
+    pos = np.asarray(r_pos, dtype=np.float64).reshape(-1, 2)[rows]
+    fx, fy = pos[:, 0], pos[:, 1]
     angle = np.asarray(r_angle, dtype=np.float64)[rows]
 
     heading = np.radians(90.0 - angle)

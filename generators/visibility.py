@@ -89,17 +89,15 @@ def occlusion_fraction(
         bx0, by0, bx1, by1, d = x0[j], y0[j], x1[j], y1[j], np.where(valid, depth[j], np.inf)
         ti = idx[:, :n_t]                            # (C, i): the targets come first in a frame
         tv = (ti >= 0) & want[np.maximum(ti, 0)]
-        px = bx0[:, :n_t, None, None] + (bx1 - bx0)[:, :n_t, None, None] * u[None, None, :, None]   # (C, i, g, 1)
-        py = by0[:, :n_t, None, None] + (by1 - by0)[:, :n_t, None, None] * u[None, None, None, :]   # (C, i, 1, g)
-        px = np.broadcast_to(px, px.shape[:2] + (grid, grid)).reshape(px.shape[0], n_t, -1)
-        py = np.broadcast_to(py, py.shape[:2] + (grid, grid)).reshape(py.shape[0], n_t, -1)
-        # inside[c, i, p, k]: sample p of target i lies in the box of agent k, which is nearer.
+        # The samples form a grid: test their x and y coordinates against each box separately.
+        px = bx0[:, :n_t, None] + (bx1 - bx0)[:, :n_t, None] * u                          # (C, i, g)
+        py = by0[:, :n_t, None] + (by1 - by0)[:, :n_t, None] * u                          # (C, i, g)
+        in_x = (px[..., None] >= bx0[:, None, None, :]) & (px[..., None] <= bx1[:, None, None, :])  # (C, i, g, k)
+        in_y = (py[..., None] >= by0[:, None, None, :]) & (py[..., None] <= by1[:, None, None, :])  # (C, i, g, k)
         nearer = (d[:, None, :] < d[:, :n_t, None]) & valid[:, None, :]                     # (C, i, k)
-        inside = (
-            (px[..., None] >= bx0[:, None, None, :]) & (px[..., None] <= bx1[:, None, None, :])
-            & (py[..., None] >= by0[:, None, None, :]) & (py[..., None] <= by1[:, None, None, :])
-        )
-        covered = (inside & nearer[:, :, None, :]).any(axis=-1).mean(axis=-1)              # (C, i)
+        in_x &= nearer[:, :, None, :]
+        # covered[c, i, a, b]: sample (a, b) of target i lies in the box of a nearer agent.
+        covered = (in_x[:, :, :, None, :] & in_y[:, :, None, :, :]).any(axis=-1).mean(axis=(-2, -1))
         out[ti[tv]] = covered[tv]
     return out
 

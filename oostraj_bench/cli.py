@@ -6,7 +6,6 @@ Every user error is printed as one line ``oostraj: error: ...`` on stderr with e
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -25,20 +24,19 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     from oostraj_bench.config import load_config_file
-    from oostraj_bench.tasks import default_registry, home, produce, read_task_config
+    from oostraj_bench.tasks import DEFAULT_PRODUCER, cache_path, default_registry, read_task_config, resolve
 
     if (args.task is None) == (args.config is None):
         raise ConfigError("generate: give either a TASK or --config FILE")
     if args.config is not None:
         config = load_config_file(args.config)
-        producer = "generators.pipeline:generate"
-        name = config.get("task", {}).get("name", Path(args.config).stem) if isinstance(config.get("task"), dict) else Path(args.config).stem
+        task = config.get("task")
+        name = task.get("name") if isinstance(task, dict) and isinstance(task.get("name"), str) else Path(args.config).stem
+        producer = DEFAULT_PRODUCER
     else:
         spec = default_registry().get(args.task)
         config, producer, name = read_task_config(spec), spec.producer, spec.id
-    out = Path(args.out) if args.out else home() / "datasets" / str(name) / "generated"
-    from oostraj_bench.tasks import resolve
-
+    out = Path(args.out) if args.out else cache_path(name, config)
     digest = resolve(producer)(config, out, workers=args.workers, progress=not args.no_progress,
                                overwrite=args.overwrite)
     print(f"wrote {out} (content hash {digest})")
@@ -88,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("generate", help="generate a synthetic task's dataset")
     s.add_argument("task", nargs="?", help="a registered task id (see 'oostraj tasks')")
     s.add_argument("--config", help="a task config TOML instead of a registered task")
-    s.add_argument("--out", help="dataset directory to write (default: under $OOSTRAJ_HOME)")
+    s.add_argument("--out", help="dataset directory to write (default: the task's cache under $OOSTRAJ_HOME)")
     s.add_argument("--workers", type=int, default=1, help="worker processes (result does not depend on it)")
     s.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")

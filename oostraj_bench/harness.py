@@ -107,7 +107,8 @@ def evaluate(
     config = dict(config or {})
     cls = load_model_class(model_spec)
     model = instantiate(cls, config, seed, model_spec)
-    _, fit_wall, fit_cpu = _timed(model.fit, task.train, task.val)
+    val = task.val if len(task.val) else None
+    _, fit_wall, fit_cpu = _timed(model.fit, task.train, val)
     inputs = read_only(task.test.inputs)
     raw, pred_wall, pred_cpu = _timed(model.predict, inputs)
     pred = validate_prediction(raw, task.test.inputs, model_spec)

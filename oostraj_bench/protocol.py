@@ -8,7 +8,8 @@ A model follows the scikit-learn habit::
         def predict(self, inputs: Inputs) -> Prediction: ...
 
 It is named on the command line as ``module:Class``. ``fit`` sees windows with their truth;
-``predict`` sees only :class:`~oostraj_bench.windows.Inputs`. If ``__init__`` accepts a ``seed``
+``predict`` sees only :class:`~oostraj_bench.windows.Inputs`. ``val`` is None where the task's
+validation split has no eligible window. If ``__init__`` accepts a ``seed``
 keyword the harness passes the run's seed.
 """
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from oostraj_bench.config import from_dict, load_config_file
-from oostraj_bench.errors import ConfigError, DataError, TaskError
+from oostraj_bench.errors import DataError, TaskError
 from oostraj_bench.storage import Dataset, read_dataset
 from oostraj_bench.windows import WindowSpec
 
@@ -37,6 +37,10 @@ class TaskSpec:
     summary: str
     config: str
     producer: str = "generators.pipeline:generate"
+
+
+#: The data producer of synthetic task configs.
+DEFAULT_PRODUCER = "generators.pipeline:generate"
 
 
 _BUILTIN = (
@@ -114,9 +118,9 @@ def resolve(dotted: str) -> Callable[..., Any]:
         raise TaskError(f"cannot load {dotted!r}: {exc}") from None
 
 
-def produce(config: dict[str, Any], producer: str, out: Path, workers: int = 1, progress: bool = True) -> str:
-    """Write the dataset of ``config`` to ``out`` with ``producer``; return its content hash."""
-    return resolve(producer)(config, Path(out), workers=workers, progress=progress)
+def cache_path(task_id: str, config: dict[str, Any]) -> Path:
+    """Where the cache keeps the dataset of ``task_id`` generated from ``config``."""
+    return home() / "datasets" / task_id / config_hash(config)[:16]
 
 
 def cached_dataset(task_id: str, workers: int = 1, progress: bool = True, registry: Registry | None = None) -> Dataset:
@@ -124,17 +128,10 @@ def cached_dataset(task_id: str, workers: int = 1, progress: bool = True, regist
     reg = registry or default_registry()
     spec = reg.get(task_id)
     config = read_task_config(spec)
-    path = home() / "datasets" / task_id / config_hash(config)[:16]
+    path = cache_path(task_id, config)
     if not (path / "dataset.json").is_file():
-        produce(config, spec.producer, path, workers=workers, progress=progress)
+        resolve(spec.producer)(config, path, workers=workers, progress=progress)
     try:
         return read_dataset(path)
     except DataError as exc:
         raise DataError(f"{exc} (delete {path} to regenerate)") from None
-
-
-def check_task_config(config: dict[str, Any], where: str) -> None:
-    """Minimal structural checks shared by every task config."""
-    task = config.get("task")
-    if not isinstance(task, dict) or not isinstance(task.get("name"), str):
-        raise ConfigError(f"{where}: [task] table with a string 'name' is required")

@@ -135,3 +135,18 @@ def test_leaderboard_skips_corrupt_records(home: Path, tiny_dataset: Path, capsy
     assert code == 0 and "SensorConstant" in out and "garbage.json" in err and "Skipped records" in out
     code, _, err = run(capsys, "leaderboard", "--results", str(home / "nowhere"))
     assert code == 2 and "results directory not found" in err
+
+
+def test_generate_fills_the_cache_that_evaluate_uses(home: Path, capsys) -> None:
+    code, out, err = run(capsys, "generate", "synth-urban-static-mini")
+    assert code == 0, err
+    assert "3/3" in err and "scene" in err, "a progress bar with counts"
+    cached = list((home / "home" / "datasets" / "synth-urban-static-mini").iterdir())
+    assert len(cached) == 1 and str(cached[0]) in out
+    code, out, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--model",
+                         "baselines.constant:SensorConstant", "--results", str(home / "r"), "--n-boot", "20")
+    assert code == 0, err
+    assert "generate" not in err, "the cached dataset is reused, not regenerated"
+    assert list((home / "home" / "datasets" / "synth-urban-static-mini").iterdir()) == cached
+    rec = read_record(next((home / "r").glob("*.json")))
+    assert rec.task_hash == json.loads((cached[0] / "dataset.json").read_text())["content_hash"]

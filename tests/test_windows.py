@@ -49,17 +49,12 @@ def test_inputs_carry_no_target_truth(synth_path: Path) -> None:
     ds = read_dataset(synth_path)
     w = build_windows(ds, "test", SPEC, seed=0)
     names = {f.name for f in dataclasses.fields(Inputs)}
-    assert not {"box_obs", "box_future", "world_obs", "world_future", "camera_P", "reason"} & names
-    inputs_arrays = [getattr(w.inputs, n) for n in names if isinstance(getattr(w.inputs, n), np.ndarray)
-                     and getattr(w.inputs, n).dtype.kind == "f"]
-    truth_values = [w.truth.box_obs, w.truth.box_future, w.truth.world_obs, w.truth.world_future]
-    for arr in inputs_arrays:
-        flat = set(np.round(arr.ravel(), 4).tolist())
-        for tv in truth_values:
-            # No target truth value (target boxes / world track) appears in what the model sees;
-            # the noise-free synthetic sensor equals the truth there, so test boxes only.
-            if tv is w.truth.box_obs or tv is w.truth.box_future:
-                assert not (set(np.round(tv.ravel(), 4).tolist()) & flat - {0.0})
+    assert not {"box_obs", "box_future", "world_obs", "world_future", "camera_P", "reason", "noise_rms"} & names
+    # No value of the target's true boxes appears anywhere in what a model sees.
+    seen = np.concatenate([getattr(w.inputs, n).ravel() for n in sorted(names)
+                           if isinstance(getattr(w.inputs, n), np.ndarray) and getattr(w.inputs, n).dtype.kind == "f"])
+    truth = np.concatenate([w.truth.box_obs.ravel(), w.truth.box_future.ravel()])
+    assert not np.isin(truth, seen).any()
 
 
 def test_scene_splits_do_not_share_scenes(tiny_dataset: Path) -> None:

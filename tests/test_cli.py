@@ -140,7 +140,7 @@ def test_leaderboard_skips_corrupt_records(home: Path, tiny_dataset: Path, capsy
 def test_generate_fills_the_cache_that_evaluate_uses(home: Path, capsys) -> None:
     code, out, err = run(capsys, "generate", "synth-urban-static-mini")
     assert code == 0, err
-    assert "3/3" in err and "scene" in err, "a progress bar with counts"
+    assert "5/5" in err and "scene" in err, "a progress bar with counts"
     cached = list((home / "home" / "datasets" / "synth-urban-static-mini").iterdir())
     assert len(cached) == 1 and str(cached[0]) in out
     code, out, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--model",

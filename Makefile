@@ -24,6 +24,8 @@ demo: $(STAMP)
 		--model baselines.geometric:HomographyCV
 	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
 		--model baselines.constant:SensorConstant
+	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
+		--model baselines.calibrated:CalibratedPinhole
 	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md
 	cat $(DEMO)/leaderboard.md
 
@@ -38,6 +40,8 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj generate synth-urban-static-v1 --workers 2 --out runs/v1 --overwrite
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.geometric:HomographyCV
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.calibrated:CalibratedPinhole
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.geometric:HomographyCV --config baselines/configs/homography_dlt.toml \
 		--name HomographyCV-dlt

@@ -31,16 +31,21 @@ def _affine_homography(world: np.ndarray, pix: np.ndarray) -> np.ndarray | None:
     return H
 
 
-def pinhole_homography(world: np.ndarray, pix: np.ndarray, image_size: tuple[int, int],
-                       n_focal: int = 10) -> np.ndarray | None:
-    """Ground-to-image homography of a pinhole camera fitted to pairs (P, 2) m / (P, 2) px.
+def pinhole_camera(world: np.ndarray, pix: np.ndarray, image_size: tuple[int, int],
+                   n_focal: int = 10, refine: bool = False) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
+    """A pinhole camera fitted to ground/image pairs (P, 2) m / (P, 2) px.
 
     Assumes square pixels and the principal point at the image centre; the focal length is
     searched on a log grid from 0.3 to 2 image widths, the pose solved by ``cv2.solvePnP`` for
-    each, and the fit with the smallest mean reprojection error kept: 7 physical parameters
+    each (then, with ``refine``, by a golden-section search between the best grid point's
+    neighbours), and the fit with the smallest mean reprojection error kept: 7 physical parameters
     instead of the free homography's 8. On synth-urban-static-v1 it halves the free
-    homography's error (SUM 75 against 123), so it is the default. Returns None when no fit
-    succeeds.
+    homography's error (SUM 75 against 123), so it is the default.
+
+    Returns:
+        ``(H, f, centre, R)``: the ground-to-image homography (3, 3), the focal length (px), the
+        camera centre (3,) in world metres and the world-to-camera rotation (3, 3); None when no
+        fit succeeds.
     """
     W, Hh = image_size
     ok = np.isfinite(world).all(axis=1) & np.isfinite(pix).all(axis=1)
@@ -49,26 +54,54 @@ def pinhole_homography(world: np.ndarray, pix: np.ndarray, image_size: tuple[int
         return None
     mu = world.mean(axis=0)
     obj = np.column_stack([world - mu, np.zeros(len(world))])
-    best = None
-    for f in np.geomspace(0.3 * W, 2.0 * W, n_focal):
+
+    def solve(f: float):
         K = np.array([[f, 0.0, W / 2.0], [0.0, f, Hh / 2.0], [0.0, 0.0, 1.0]])
         try:
             good, rv, tv = cv2.solvePnP(obj, pix, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
         except cv2.error:
-            continue
+            return None
         if not good:
-            continue
+            return None
         proj, _ = cv2.projectPoints(obj, rv, tv, K, None)
         err = float(np.mean(np.linalg.norm(proj[:, 0] - pix, axis=1)))
-        if np.isfinite(err) and (best is None or err < best[0]):
-            best = (err, K, rv, tv)
-    if best is None:
+        return (err, f, K, rv, tv) if np.isfinite(err) else None
+
+    grid = np.geomspace(0.3 * W, 2.0 * W, n_focal)
+    fits = [solve(f) for f in grid]
+    scored = [(fit[0], i) for i, fit in enumerate(fits) if fit is not None]
+    if not scored:
         return None
-    _, K, rv, tv = best
+    _, i = min(scored)
+    best = fits[i]
+    # Refine between the neighbouring grid points (golden section on log f).
+    lo, hi = np.log(grid[max(i - 1, 0)]), np.log(grid[min(i + 1, n_focal - 1)])
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(8 if refine else 0):
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = solve(float(np.exp(a))), solve(float(np.exp(b)))
+        ea = fa[0] if fa else np.inf
+        eb = fb[0] if fb else np.inf
+        for cand in (fa, fb):
+            if cand is not None and cand[0] < best[0]:
+                best = cand
+        if ea < eb:
+            hi = b
+        else:
+            lo = a
+    _, f, K, rv, tv = best
     R, _ = cv2.Rodrigues(rv)
     H = K @ np.column_stack([R[:, 0], R[:, 1], tv[:, 0]])
     H = H @ np.array([[1.0, 0.0, -mu[0]], [0.0, 1.0, -mu[1]], [0.0, 0.0, 1.0]])
-    return H / np.linalg.norm(H)
+    centre = -R.T @ tv[:, 0] + np.array([mu[0], mu[1], 0.0])
+    return H / np.linalg.norm(H), float(f), centre, R
+
+
+def pinhole_homography(world: np.ndarray, pix: np.ndarray, image_size: tuple[int, int],
+                       n_focal: int = 10) -> np.ndarray | None:
+    """The ground-to-image homography of :func:`pinhole_camera`, or None."""
+    fit = pinhole_camera(world, pix, image_size, n_focal)
+    return None if fit is None else fit[0]
 
 
 def window_homographies(inputs: Inputs, method: str = "pinhole", ransac_px: float | None = None,

@@ -67,7 +67,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     records, problems = read_records(args.results)
     for p in problems:
         print(f"oostraj: warning: skipped {p}", file=sys.stderr)
-    md = render_markdown(records, problems)
+    md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None)
     if args.out:
         write_text_atomic(args.out, md)
         print(f"wrote {args.out} ({len(records)} records)")
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("leaderboard", help="render the board from result records")
     s.add_argument("--results", required=True, help="directory of result records")
-    s.add_argument("--out", help="write Markdown here (default: stdout)")
+    s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it (default: stdout)")
     s.set_defaults(fn=_cmd_leaderboard)
     return p
 

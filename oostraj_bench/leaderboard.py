@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -69,8 +70,43 @@ def _fmt(v: tuple[float, float, float], digits: int) -> str:
     return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def render_markdown(records: list[ResultRecord], problems: list[str] | None = None) -> str:
-    """The board as Markdown: a header, one table per task, then any skipped records."""
+def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
+    """Plot each row's per-horizon future centre error (first seed) into a PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for row in rows:
+        curves = row.records[0].score.get("curves", {})
+        y = np.asarray(curves.get("future_center_px", []), dtype=np.float64)
+        if y.size == 0:
+            continue
+        x = np.arange(1, y.size + 1) * float(curves.get("dt", 0.1))
+        ax.plot(x, y, label=row.name, linestyle="--" if row.reference else "-")
+    ax.set_xlabel("prediction horizon (s)")
+    ax.set_ylabel("box-centre error (px)")
+    ax.set_title(f"{task}: future error by horizon (test windows)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
+def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
+                    figures: str | Path | None = None) -> str:
+    """The board as Markdown: a header, one table per task, then any skipped records.
+
+    With ``figures`` (a directory), each task's per-horizon error curves are drawn into
+    ``{figures}/{task}-horizon.png`` and linked, relative to that directory, below its table.
+    """
     lines = ["# oostraj-bench leaderboard", "",
              "Rendered by `oostraj leaderboard` from the result records alone. Lower is better except IoU.",
              "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them",
@@ -101,6 +137,9 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
             label = f"{row.name} (reference, not a submission)" if row.reference else row.name
             lines.append(f"| {label} `{row.model}` | {len(row.records)} | " + " | ".join(cells) + " |")
         lines.append("")
+        if figures is not None:
+            png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
+            lines += [f"![{task}: future error by horizon]({png.name})", ""]
     if problems:
         lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
     return "\n".join(lines)

@@ -60,3 +60,21 @@ def test_bad_config_is_refused() -> None:
         SensorConstant(mode="teleport")
     with pytest.raises(TypeError, match="homography"):
         HomographyCV(homography="magic")
+
+
+def test_calibrated_pinhole_learns_the_rig_and_is_exact_without_noise(tmp_path: Path) -> None:
+    from baselines.calibrated import CalibratedPinhole
+
+    ds = read_dataset(synthetic_dataset(tmp_path / "clean", n_frames=60))
+    train, test = (build_windows(ds, s, SPEC, seed=0) for s in ("train", "test"))
+    model = CalibratedPinhole(calib_windows=4)
+    with pytest.raises(RuntimeError, match="before fit"):
+        model.predict(test.inputs)
+    model.fit(train)
+    # The hand-built camera: f = 500 px, principal point at the image centre, 5 m above ground.
+    assert model.focal_px == pytest.approx(500.0, rel=0.03)
+    assert model.height_m == pytest.approx(5.0, rel=0.03)
+    assert np.degrees(model.pitch_rad) == pytest.approx(15.0, abs=0.5)
+    pred = validate_prediction(model.predict(test.inputs), test.inputs, "test")
+    assert M.ade(pred.denoised_box, test.truth.box_obs).max() < 6.0
+    assert M.ade(pred.future_box, test.truth.box_future).max() < 6.0

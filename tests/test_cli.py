@@ -59,6 +59,8 @@ def test_evaluate_baselines_and_render_board(home: Path, tiny_dataset: Path, cap
     board = home / "board.md"
     assert run(capsys, "leaderboard", "--results", str(res), "--out", str(board))[0] == 0
     assert board.read_text().startswith("# oostraj-bench leaderboard")
+    png = home / "synth-urban-static-mini-horizon.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({png.name})" in board.read_text()
 
 
 def test_scores_are_identical_for_the_same_seed(home: Path, tiny_dataset: Path, capsys) -> None:

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 
 
 def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
@@ -35,7 +34,9 @@ def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
     n_scenes = n_scenes or cfg.task.n_scenes
     t = {"build": 0.0, "bare": 0.0, "record": 0.0, "annotate": 0.0}
     frames = 0
-    for i in range(n_scenes):
+    # Scene 0 runs once untimed first, so that one-time costs (loading libsumo, first calls into
+    # pyarrow's writer) fall on neither side: the figures are steady-state.
+    for k, i in enumerate([0] + list(range(n_scenes))):
         seed = scene_seed(cfg.task.seed, i)
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -49,8 +50,10 @@ def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
             for kind, c in cols.items():
                 parquet_bytes(table_from_columns(kind, c))
             t4 = time.perf_counter()
-        for k, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
-            t[k] += dt
+        if k == 0:
+            continue
+        for name, dt in zip(("build", "bare", "record", "annotate"), (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            t[name] += dt
         frames += rec.n_frames
     gen = t["record"] + t["annotate"]
     return {

@@ -32,9 +32,6 @@ from generators.camera_rig import StaticCameraConfig, place_static_camera
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
 from generators.visibility import VisibilityConfig, visibility
 
-SPLIT_NAMES = ("train", "val", "test")
-
-
 @dataclass(frozen=True)
 class TaskSection:
     """The ``[task]`` table: name, seed, number of scenes and split fractions (train, val, test)."""

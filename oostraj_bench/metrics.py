@@ -108,7 +108,7 @@ def world_ade(pred_xy: np.ndarray, true_xy: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(d * d, axis=-1)).mean(axis=-1)
 
 
-def best_mode(future_prob: np.ndarray | None, B: int, K: int) -> np.ndarray:
+def best_mode(future_prob: np.ndarray | None, B: int) -> np.ndarray:
     """(B,) index of the most probable mode (mode 0 where no probabilities are given)."""
     if future_prob is None:
         return np.zeros(B, dtype=np.int64)

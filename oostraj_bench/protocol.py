@@ -42,10 +42,6 @@ class Prediction:
     future_prob: np.ndarray | None = None
     denoised_world: np.ndarray | None = None
 
-    @property
-    def n_modes(self) -> int:
-        return 1 if self.future_box.ndim == 3 else int(self.future_box.shape[1])
-
 
 @runtime_checkable
 class Model(Protocol):

@@ -138,11 +138,6 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
             raise DataError(f"{where}: column 'occlusion': expected values in [0, 1]")
 
 
-def empty_table(kind: str) -> pa.Table:
-    """An empty table with the schema of ``kind``."""
-    return TABLE_SCHEMAS[kind].empty_table()
-
-
 def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
     """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order."""
     schema = TABLE_SCHEMAS[kind]

@@ -26,17 +26,23 @@ NOISE_BINS_M = (2.0, 4.0)
 MISS_THRESHOLD_PX = 64.0
 
 
+def scored_future(pred: Prediction) -> np.ndarray:
+    """(B, T_pred, 4) the future the single-mode metrics score: the most probable mode."""
+    fut = pred.future_box
+    if fut.ndim == 3:
+        return fut
+    B = fut.shape[0]
+    return fut[np.arange(B), M.best_mode(pred.future_prob, B)]
+
+
 def per_window(pred: Prediction, truth: Truth) -> dict[str, np.ndarray]:
     """(B,) arrays of every metric for every window."""
-    B = pred.denoised_box.shape[0]
-    fut = pred.future_box
     out: dict[str, np.ndarray] = {}
-    if fut.ndim == 4:
-        K = fut.shape[1]
-        out["min_ade_k"] = M.min_ade_k(fut, truth.box_future)
-        out["min_fde_k"] = M.min_fde_k(fut, truth.box_future)
-        out["miss_rate"] = M.miss_rate(fut, truth.box_future, MISS_THRESHOLD_PX)
-        fut = fut[np.arange(B), M.best_mode(pred.future_prob, B, K)]
+    if pred.future_box.ndim == 4:
+        out["min_ade_k"] = M.min_ade_k(pred.future_box, truth.box_future)
+        out["min_fde_k"] = M.min_fde_k(pred.future_box, truth.box_future)
+        out["miss_rate"] = M.miss_rate(pred.future_box, truth.box_future, MISS_THRESHOLD_PX)
+    fut = scored_future(pred)
     den = pred.denoised_box
     out["mse_d"] = M.mse_d(den, truth.box_obs)
     out["mse_p"] = M.mse_p(den, fut, truth.box_obs, truth.box_future)
@@ -96,9 +102,7 @@ def score(
             ests = cluster_bootstrap(values[sel][:, main], clusters[sel], n_boot=n_boot, seed=seed)
             strata[kind][str(lab)] = {names[i]: e.as_dict() for i, e in zip(main, ests)}
     B = len(inputs)
-    fut = pred.future_box
-    if fut.ndim == 4:
-        fut = fut[np.arange(B), M.best_mode(pred.future_prob, B, fut.shape[1])]
+    fut = scored_future(pred)
     curves = {
         "dt": inputs.dt,
         "future_center_px": M.horizon_curve(fut, truth.box_future).tolist() if B else [],

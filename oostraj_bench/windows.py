@@ -25,7 +25,6 @@ from oostraj_bench.schema import CAMERA_ROTATION
 from oostraj_bench.storage import Dataset
 
 PROTOCOLS = ("out-of-sight",)
-REASONS = ("fov", "range", "occlusion", "masked")
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,7 @@ def test_multimodal_min_and_miss() -> None:
     np.testing.assert_allclose(M.min_ade_k(modes, true), [10.0, 50.0])
     np.testing.assert_allclose(M.min_fde_k(modes, true), [10.0, 50.0])
     np.testing.assert_allclose(M.miss_rate(modes, true, 20.0), [0.0, 1.0])
-    assert M.best_mode(np.array([[0.1, 0.7, 0.2]]), 1, 3).tolist() == [1]
+    assert M.best_mode(np.array([[0.1, 0.7, 0.2]]), 1).tolist() == [1]
 
 
 def test_world_ade() -> None:

@@ -22,7 +22,7 @@ from oostraj_bench import __version__
 from oostraj_bench.camera import box_corners, project_boxes
 from oostraj_bench.config import from_dict, require, to_dict
 from oostraj_bench.errors import ConfigError, GenerationError, OostrajError
-from oostraj_bench.noise import GpsNoiseConfig, simulate_gps
+from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig, simulate_gps, simulate_odometry
 from oostraj_bench.progress import progress_bar
 from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
 from oostraj_bench.storage import Dataset, write_dataset
@@ -51,6 +51,9 @@ class TaskSection:
         require(self.source == "sumo", "task.source", "'sumo'", self.source)
 
 
+SENSORS = ("gps", "odometry")
+
+
 @dataclass(frozen=True)
 class GenerationConfig:
     """A parsed, validated synthetic-task config."""
@@ -60,6 +63,8 @@ class GenerationConfig:
     camera: StaticCameraConfig
     visibility: VisibilityConfig
     gps: GpsNoiseConfig
+    odometry: OdometryNoiseConfig
+    sensor: str = "gps"
 
 
 def parse_config(config: dict[str, Any]) -> GenerationConfig:
@@ -71,8 +76,13 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     if "task" not in config:
         raise ConfigError("task: the [task] table is required")
     noise = config.get("noise", {})
-    if not isinstance(noise, dict) or set(noise) - {"gps"}:
-        raise ConfigError(f"noise.{sorted(set(noise) - {'gps'})[0] if isinstance(noise, dict) else ''}: unknown table (expected: gps)")
+    if not isinstance(noise, dict):
+        raise ConfigError("noise: expected a table")
+    extra = sorted(set(noise) - {"gps", "odometry", "sensor"})
+    if extra:
+        raise ConfigError(f"noise.{extra[0]}: unknown key (expected one of: gps, odometry, sensor)")
+    sensor = noise.get("sensor", "gps")
+    require(sensor in SENSORS, "noise.sensor", f"one of {SENSORS}", sensor)
     window_spec(config)
     return GenerationConfig(
         task=from_dict(TaskSection, config["task"], "task"),
@@ -80,6 +90,8 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
         camera=from_dict(StaticCameraConfig, config.get("camera", {}), "camera"),
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
+        odometry=from_dict(OdometryNoiseConfig, noise.get("odometry", {}), "noise.odometry"),
+        sensor=sensor,
     )
 
 
@@ -87,9 +99,16 @@ def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, A
     """The full config with every default filled in, as stored in ``dataset.json``."""
     return {
         "task": to_dict(cfg.task), "sumo": to_dict(cfg.sumo), "camera": to_dict(cfg.camera),
-        "visibility": to_dict(cfg.visibility), "noise": {"gps": to_dict(cfg.gps)},
+        "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg),
         "windows": to_dict(window_spec(raw)),
     }
+
+
+def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
+    """The sensor-noise part of the config, as stored in ``dataset.json``."""
+    out: dict[str, Any] = {"sensor": cfg.sensor}
+    out[cfg.sensor] = to_dict(cfg.gps if cfg.sensor == "gps" else cfg.odometry)
+    return out
 
 
 def scene_seed(task_seed: int, index: int) -> int:
@@ -128,7 +147,10 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
     xy = np.stack([rec.x, rec.y], axis=-1)
     for i0, i1 in zip(starts, ends):  # one noise draw per agent (rows are sorted by agent, frame)
         agent_rng = np.random.default_rng([seed, int(a[i0])])
-        sensor[i0:i1], nearest[i0:i1] = simulate_gps(t[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
+        if cfg.sensor == "gps":
+            sensor[i0:i1], nearest[i0:i1] = simulate_gps(t[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
+        else:  # odometry reports at the frame rate: both resamplings are the track itself
+            sensor[i0:i1] = nearest[i0:i1] = simulate_odometry(t[i0:i1], xy[i0:i1], cfg.odometry, agent_rng)
     ids = rec.agent_id
     tracks = {
         "scene_id": np.full(len(a), scene_id, dtype=object), "agent_id": ids[a], "frame": rec.row_frame,
@@ -210,7 +232,7 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         hz=1.0 / cfg.sumo.step_s,
         splits=split_scenes(scene_ids, cfg.task.split_fractions),
         config=normalized_config(cfg, config),
-        noise={"gps": to_dict(cfg.gps)},
+        noise=noise_config(cfg),
         camera_mode="static",
         created_with=f"oostraj-bench {__version__}",
         extra={"image_size": [cfg.camera.width, cfg.camera.height]},

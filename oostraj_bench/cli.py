@@ -1,4 +1,4 @@
-"""The ``oostraj`` command line: tasks, generate, evaluate, leaderboard.
+"""The ``oostraj`` command line: tasks, generate, evaluate, leaderboard, info, plot.
 
 Every user error is printed as one line ``oostraj: error: ...`` on stderr with exit status 2.
 """
@@ -76,6 +76,28 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_info(args: argparse.Namespace) -> int:
+    import json
+
+    from oostraj_bench.dataset_info import dataset_info, format_info
+    from oostraj_bench.storage import read_dataset
+
+    info = dataset_info(read_dataset(args.dataset))
+    print(json.dumps(info, indent=1) if args.json else format_info(info))
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from oostraj_bench.scene_plot import plot_scene
+    from oostraj_bench.storage import read_dataset
+
+    ds = read_dataset(args.dataset)
+    scene = args.scene or ds.meta.splits["test"][0]
+    out = Path(args.out) if args.out else Path(f"{ds.meta.name}-{scene}.png")
+    print(f"wrote {plot_scene(ds, scene, out, args.frame)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark")
     sub = p.add_subparsers(dest="command", required=True)
@@ -104,6 +126,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples for the intervals")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_evaluate)
+
+    s = sub.add_parser("info", help="print a dataset's statistics")
+    s.add_argument("dataset", help="a dataset directory")
+    s.add_argument("--json", action="store_true", help="as JSON")
+    s.set_defaults(fn=_cmd_info)
+
+    s = sub.add_parser("plot", help="draw a scene: bird's-eye view beside the image plane (PNG)")
+    s.add_argument("dataset", help="a dataset directory")
+    s.add_argument("--scene", help="scene id (default: the first test scene)")
+    s.add_argument("--frame", type=int, help="frame of the image plane (default: the scene's middle)")
+    s.add_argument("--out", help="PNG path (default: NAME-SCENE.png)")
+    s.set_defaults(fn=_cmd_plot)
 
     s = sub.add_parser("leaderboard", help="render the board from result records")
     s.add_argument("--results", required=True, help="directory of result records")

@@ -1,4 +1,5 @@
-"""Sensor noise models: GPS sampled at its own rate and resampled to the camera's frames.
+"""Sensor noise models: GPS sampled at its own rate and resampled to the camera's frames, and
+odometry (dead reckoning) integrated from the true start.
 
 GPS error = white Gaussian + first-order Gauss-Markov bias (standard deviation ``sigma_bias_m``,
 correlation time ``tau_bias_s``) + multipath outliers + dropouts. The fix stream is sampled at
@@ -6,6 +7,10 @@ correlation time ``tau_bias_s``) + multipath outliers + dropouts. The fix stream
 paper's ``interl_gps``) and by nearest sample (``nearst_gps``). The model applies to synthetic
 tracks and, on top of box-derived positions, to real data. Every draw comes from the
 ``numpy.random.Generator`` passed in, so the same seed gives the same bytes.
+
+Odometry: speed and heading measured with noise (white speed noise, a per-agent scale error, a
+heading random walk and a gyro bias) and integrated from the true first position, so the error
+drifts with time instead of staying bounded as GPS error does.
 """
 
 from __future__ import annotations
@@ -118,3 +123,52 @@ def simulate_gps(
     true_fix = np.stack([np.interp(t_fix, t, xy[:, 0]), np.interp(t_fix, t, xy[:, 1])], axis=-1)
     err, kept = sample_gps_errors(len(t_fix), cfg, rng)
     return resample(t_fix[kept], true_fix[kept] + err[kept], t)
+
+
+@dataclass(frozen=True)
+class OdometryNoiseConfig:
+    """Dead reckoning: noisy speed and heading integrated from the true start, so error drifts.
+
+    Per step the measured speed is ``v * (1 + scale + sigma_speed_frac * n)`` with a per-agent
+    scale error ``scale ~ N(0, sigma_scale_frac**2)``; the measured heading is the true heading
+    plus a random walk with increments ``N(0, sigma_heading_rad**2 * dt)`` and a per-agent gyro
+    bias ``N(0, sigma_gyro_bias_rad_s**2)`` (rad/s) integrated over time.
+    """
+
+    sigma_speed_frac: float = 0.05
+    sigma_scale_frac: float = 0.03
+    sigma_heading_rad: float = 0.02
+    sigma_gyro_bias_rad_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        w = "noise.odometry"
+        for name in ("sigma_speed_frac", "sigma_scale_frac", "sigma_heading_rad", "sigma_gyro_bias_rad_s"):
+            v = getattr(self, name)
+            require(v >= 0, f"{w}.{name}", "a sigma >= 0", v)
+
+
+def simulate_odometry(
+    t: np.ndarray, xy: np.ndarray, cfg: OdometryNoiseConfig, rng: np.random.Generator
+) -> np.ndarray:
+    """Dead-reckoned track (T, 2) metres of one agent from its true track (T, 2) at times (T,) s.
+
+    Starts at the true first position; the error then grows with distance travelled and time.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    xy = np.asarray(xy, dtype=np.float64)
+    out = np.empty_like(xy)
+    out[0] = xy[0]
+    if len(t) < 2:
+        return out
+    d = np.diff(xy, axis=0)
+    dt = np.diff(t)
+    dist = np.hypot(d[:, 0], d[:, 1])
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    n = len(d)
+    scale = rng.normal(0.0, cfg.sigma_scale_frac)
+    gyro = rng.normal(0.0, cfg.sigma_gyro_bias_rad_s)
+    dist_m = dist * (1.0 + scale + cfg.sigma_speed_frac * rng.standard_normal(n))
+    drift = np.cumsum(gyro * dt + cfg.sigma_heading_rad * np.sqrt(dt) * rng.standard_normal(n))
+    h = heading + drift
+    out[1:] = xy[0] + np.cumsum(np.stack([dist_m * np.cos(h), dist_m * np.sin(h)], axis=-1), axis=0)
+    return out

@@ -50,6 +50,12 @@ _BUILTIN = (
     TaskSpec("synth-urban-static-mini",
              "a small synth-urban-static for the demo and the tests (seconds to generate)",
              "generators/configs/synth-urban-static-mini.toml"),
+    TaskSpec("synth-urban-masked-v1",
+             "the paper's masked protocol on SUMO grid scenes: a visible target is masked",
+             "generators/configs/synth-urban-masked-v1.toml"),
+    TaskSpec("synth-urban-masked-mini",
+             "a small synth-urban-masked for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-masked-mini.toml"),
 )
 
 

@@ -3,7 +3,9 @@
 A window observes frames ``[s, s + t_obs)`` and predicts ``[s + t_obs, s + t_obs + t_pred)``.
 An eligible target exists for the whole window, stays in front of the camera with its box centre
 inside the extended image plane (x in [-W, 2W], y in [-H, 2H]) and, under the ``out-of-sight``
-protocol, is not visible in any observation frame. Context agents are visible (both modalities)
+protocol, is not visible in any observation frame; under the ``masked`` protocol (the paper's,
+on Vi-Fi and JRDB) it is visible throughout the observation and masked: the model sees only its
+sensor track, as for any out-of-sight target. Context agents are visible (both modalities)
 throughout the observation. Target and context choices are seeded and deterministic.
 
 ``Inputs`` carries nothing of the target's truth: no boxes, no world track, no camera. The
@@ -24,7 +26,7 @@ from oostraj_bench.errors import DataError
 from oostraj_bench.schema import CAMERA_ROTATION
 from oostraj_bench.storage import Dataset
 
-PROTOCOLS = ("out-of-sight",)
+PROTOCOLS = ("out-of-sight", "masked")
 
 
 @dataclass(frozen=True)
@@ -293,8 +295,12 @@ def build_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> Windo
                 & (centre[..., 0] >= -W) & (centre[..., 0] <= 2 * W)
                 & (centre[..., 1] >= -H) & (centre[..., 1] <= 2 * H)
             )
-        eligible = _window_all(sc.exists & plane, starts, L) & _window_none(sc.visible, starts, T)
         ctx_ok = _window_all(sc.exists & sc.visible & np.isfinite(sc.sensor).all(-1), starts, T)
+        eligible = _window_all(sc.exists & plane, starts, L)
+        if spec.protocol == "masked":
+            eligible &= ctx_ok
+        else:
+            eligible &= _window_none(sc.visible, starts, T)
         out: dict[str, list] = {n: [] for n in (
             "ts", "tn", "tt", "cs", "cb", "cm", "ct", "sid", "st", "tid", "bo", "bf", "wo", "wf", "P", "rs", "nr")}
         for si, s in enumerate(starts):
@@ -328,7 +334,7 @@ def build_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> Windo
                 o["bo"].append(sc.box[a, s:s + T]); o["bf"].append(sc.box[a, s + T:s + L])
                 o["wo"].append(sc.world[a, s:s + T]); o["wf"].append(sc.world[a, s + T:s + L])
                 o["P"].append(None if P is None else P[s:s + L])
-                o["rs"].append(_reasons(sc, a, s, T, max_occ))
+                o["rs"].append("masked" if spec.protocol == "masked" else _reasons(sc, a, s, T, max_occ))
                 err = sc.sensor[a, s:s + T] - sc.world[a, s:s + T]
                 o["nr"].append(float(np.sqrt(np.mean(np.sum(err * err, axis=-1)))))
         parts.append(out)

@@ -151,3 +151,29 @@ def test_generate_fills_the_cache_that_evaluate_uses(home: Path, capsys) -> None
     assert list((home / "home" / "datasets" / "synth-urban-static-mini").iterdir()) == cached
     rec = read_record(next((home / "r").glob("*.json")))
     assert rec.task_hash == json.loads((cached[0] / "dataset.json").read_text())["content_hash"]
+
+
+def test_info_and_plot(home: Path, tiny_dataset: Path, capsys) -> None:
+    code, out, err = run(capsys, "info", str(tiny_dataset))
+    assert code == 0, err
+    assert "synth-urban-static-mini" in out and "pedestrian" in out and "error RMS" in out
+    assert out.index("train ") < out.index("val ") < out.index("test ")
+    code, out, _ = run(capsys, "info", str(tiny_dataset), "--json")
+    info = json.loads(out)
+    assert sum(w["windows"] for w in info["windows"].values()) > 0
+    assert 0.5 < info["speed_m_s"]["pedestrian"]["median"] < 2.0 and 1.0 < info["sensor_error_rms_m"] < 6.0
+    png = home / "scene.png"
+    code, out, err = run(capsys, "plot", str(tiny_dataset), "--scene", "s0000", "--out", str(png))
+    assert code == 0, err
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
+    code, _, err = run(capsys, "plot", str(tiny_dataset), "--scene", "s9999", "--out", str(png))
+    assert code == 2 and "--scene 's9999': not a scene" in err
+    code, _, err = run(capsys, "plot", str(tiny_dataset), "--scene", "s0000", "--frame", "100000")
+    assert code == 2 and "--frame 100000" in err
+    code, _, err = run(capsys, "info", str(home / "nothing"))
+    assert code == 2 and "dataset.json: not found" in err
+
+
+def test_masked_task_is_registered(capsys) -> None:
+    code, out, _ = run(capsys, "tasks")
+    assert "synth-urban-masked-v1" in out and "synth-urban-masked-mini" in out

@@ -7,7 +7,15 @@ import pytest
 
 from oostraj_bench.config import from_dict
 from oostraj_bench.errors import ConfigError
-from oostraj_bench.noise import GpsNoiseConfig, gauss_markov, resample, sample_gps_errors, simulate_gps
+from oostraj_bench.noise import (
+    GpsNoiseConfig,
+    OdometryNoiseConfig,
+    gauss_markov,
+    resample,
+    sample_gps_errors,
+    simulate_gps,
+    simulate_odometry,
+)
 
 
 def test_error_std_matches_configured_sigmas() -> None:
@@ -70,3 +78,30 @@ def test_unknown_key_and_wrong_type_are_refused() -> None:
         from_dict(GpsNoiseConfig, {"sigma": 1.0}, "noise.gps")
     with pytest.raises(ConfigError, match="noise.gps.rate_hz: expected a number"):
         from_dict(GpsNoiseConfig, {"rate_hz": "fast"}, "noise.gps")
+
+
+def test_odometry_is_exact_without_noise_and_starts_at_the_truth() -> None:
+    t = np.arange(200) * 0.1
+    xy = np.stack([np.cos(t / 5) * 20, np.sin(t / 5) * 20], axis=-1)
+    zero = OdometryNoiseConfig(0.0, 0.0, 0.0, 0.0)
+    np.testing.assert_allclose(simulate_odometry(t, xy, zero, np.random.default_rng(0)), xy, atol=1e-9)
+    noisy = simulate_odometry(t, xy, OdometryNoiseConfig(), np.random.default_rng(0))
+    np.testing.assert_array_equal(noisy[0], xy[0])
+
+
+def test_odometry_error_drifts_and_is_seeded() -> None:
+    t = np.arange(600) * 0.1
+    xy = np.stack([t * 1.4, np.zeros_like(t)], axis=-1)
+    cfg = OdometryNoiseConfig()
+    runs = np.stack([simulate_odometry(t, xy, cfg, np.random.default_rng(s)) for s in range(200)])
+    err = np.linalg.norm(runs - xy, axis=-1).mean(axis=0)
+    assert err[50] < err[300] < err[599], "dead reckoning drifts"
+    a = simulate_odometry(t, xy, cfg, np.random.default_rng(3))
+    assert a.tobytes() == simulate_odometry(t, xy, cfg, np.random.default_rng(3)).tobytes()
+    still = np.zeros((50, 2))
+    np.testing.assert_array_equal(simulate_odometry(t[:50], still, cfg, np.random.default_rng(1)), still)
+
+
+def test_odometry_config_validation() -> None:
+    with pytest.raises(ConfigError, match="noise.odometry.sigma_speed_frac"):
+        OdometryNoiseConfig(sigma_speed_frac=-0.1)

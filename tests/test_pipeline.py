@@ -60,6 +60,9 @@ def test_other_seed_other_data(tiny_dataset: Path, tiny_config: dict, tmp_path: 
         ({"sumo": {"grid_number": 1}}, "sumo.grid_number"),
         ({"lidar": {}}, "lidar: unknown table"),
         ({"windows": {"stride": 0}}, "windows.stride"),
+        ({"noise": {"sensor": "lidar"}}, "noise.sensor"),
+        ({"noise": {"odometry": {"sigma_scale_frac": -1.0}}}, "noise.odometry.sigma_scale_frac"),
+        ({"noise": {"radar": {}}}, "noise.radar: unknown key"),
     ],
 )
 def test_bad_config_is_refused_with_the_key(tiny_config: dict, patch: dict, match: str, tmp_path: Path) -> None:
@@ -84,3 +87,24 @@ def test_scene_seeds_and_splits() -> None:
     sp = split_scenes([f"s{i}" for i in range(10)], (0.5, 0.1, 0.4))
     assert [len(sp[k]) for k in ("train", "val", "test")] == [5, 1, 4]
     assert parse_config({"task": {"name": "x"}}).camera.width == 1280
+
+
+def test_odometry_sensor(tiny_config: dict, tmp_path: Path) -> None:
+    cfg = copy.deepcopy(tiny_config)
+    cfg["noise"] = {"sensor": "odometry", "odometry": {"sigma_speed_frac": 0.1}}
+    cfg["task"]["n_scenes"] = 3
+    out = tmp_path / "odo"
+    generate(cfg, out, progress=False)
+    ds = read_dataset(out)
+    assert ds.meta.noise["sensor"] == "odometry" and ds.meta.noise["odometry"]["sigma_speed_frac"] == 0.1
+    tr = ds.tracks
+    sx, sy = tr["sensor_x"].to_numpy(), tr["sensor_y"].to_numpy()
+    wx, wy = tr["world_x"].to_numpy(), tr["world_y"].to_numpy()
+    np.testing.assert_array_equal(sx, tr["sensor_nearest_x"].to_numpy())
+    agent = tr["agent_id"].to_numpy(zero_copy_only=False).astype(str)
+    scene = tr["scene_id"].to_numpy(zero_copy_only=False).astype(str)
+    key = np.char.add(scene, agent)
+    first = np.r_[True, key[1:] != key[:-1]]
+    np.testing.assert_allclose(sx[first], wx[first])
+    np.testing.assert_allclose(sy[first], wy[first])
+    assert np.hypot(sx - wx, sy - wy).max() > 0.1

@@ -90,3 +90,19 @@ def test_window_spec_validation() -> None:
         WindowSpec(max_context=2, min_context=3)
     with pytest.raises(ConfigError, match="windows.horizon: unknown key"):
         from_dict(WindowSpec, {"horizon": 3}, "windows")
+
+
+def test_masked_protocol_targets_visible_agents_and_keeps_them_out_of_the_context(synth_path: Path) -> None:
+    ds = read_dataset(synth_path)
+    spec = WindowSpec(t_obs=20, t_pred=10, stride=10, max_context=3, min_context=2, protocol="masked")
+    w = build_windows(ds, "test", spec, seed=0)
+    # 4 starts x the 4 visible pedestrians; each one's context is the other 3.
+    assert len(w) == 16 and set(w.inputs.target_id) == {"ped:0", "ped:1", "ped:2", "ped:3"}
+    assert set(w.truth.reason) == {"masked"}
+    assert (w.inputs.context_mask.sum(axis=1) == 3).all()
+    for i in range(len(w)):
+        # The masked target's own boxes are never among its context boxes.
+        ctx = w.inputs.context_box[i][w.inputs.context_mask[i]]
+        assert not np.isin(w.truth.box_obs[i], ctx).any()
+    with pytest.raises(ConfigError, match="windows.protocol"):
+        WindowSpec(protocol="hidden")

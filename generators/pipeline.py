@@ -28,7 +28,7 @@ from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_column
 from oostraj_bench.storage import Dataset, write_dataset
 from oostraj_bench.tasks import window_spec
 
-from generators.camera_rig import StaticCameraConfig, place_static_camera
+from generators.camera_rig import CameraConfig, ego_poses, place_static_camera
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
 from generators.visibility import VisibilityConfig, visibility
 
@@ -60,7 +60,7 @@ class GenerationConfig:
 
     task: TaskSection
     sumo: SumoGridConfig
-    camera: StaticCameraConfig
+    camera: CameraConfig
     visibility: VisibilityConfig
     gps: GpsNoiseConfig
     odometry: OdometryNoiseConfig
@@ -87,7 +87,7 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     return GenerationConfig(
         task=from_dict(TaskSection, config["task"], "task"),
         sumo=SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
-        camera=from_dict(StaticCameraConfig, config.get("camera", {}), "camera"),
+        camera=from_dict(CameraConfig, config.get("camera", {}), "camera"),
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
         odometry=from_dict(OdometryNoiseConfig, noise.get("odometry", {}), "noise.odometry"),
@@ -129,48 +129,97 @@ def split_scenes(scene_ids: list[str], fractions: tuple[float, ...]) -> dict[str
             "test": scene_ids[n_train + n_val:]}
 
 
+def choose_ego(rec: RecordedTracks) -> int:
+    """The carrier of an ego camera: of the vehicles recorded in at least 90% as many frames as
+    the longest-recorded one, the one that travels farthest (lowest index on ties)."""
+    n = len(rec.agent_id)
+    frames = np.bincount(rec.row_agent, minlength=n)
+    frames = np.where(rec.agent_type == "vehicle", frames, 0)
+    if frames.max(initial=0) == 0:
+        raise GenerationError("camera: no vehicle to mount an ego camera on")
+    same = rec.row_agent[1:] == rec.row_agent[:-1]
+    step = np.hypot(np.diff(rec.x), np.diff(rec.y)) * same
+    path = np.bincount(rec.row_agent[1:], weights=step, minlength=n)
+    path = np.where(frames >= 0.9 * frames.max(), path, -1.0)
+    return int(np.argmax(path))
+
+
+def _cameras_table(scene_id: str, frames: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
+                   width: int, height: int) -> dict[str, np.ndarray]:
+    """Schema columns of ``cameras.parquet``: one row per frame (F,) with R (F, 3, 3), t (F, 3)."""
+    n = len(frames)
+    out = {"scene_id": np.full(n, scene_id, dtype=object), "frame": np.asarray(frames),
+           "fx": np.full(n, K[0, 0]), "fy": np.full(n, K[1, 1]), "cx": np.full(n, K[0, 2]), "cy": np.full(n, K[1, 2]),
+           "width": np.full(n, width), "height": np.full(n, height)}
+    for k, name in enumerate(CAMERA_ROTATION):
+        out[name] = R.reshape(n, 9)[:, k]
+    for k in range(3):
+        out[f"t{k + 1}"] = t[:, k]
+    return out
+
+
 def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
-    """Camera, boxes, visibility and GPS for one recorded scene, as schema columns."""
+    """Camera, boxes, visibility and sensor noise for one recorded scene, as schema columns.
+
+    With an ego camera the carrier vehicle leaves the agents, and the scene is cut to the frames
+    it is recorded in.
+    """
     rng = np.random.default_rng(seed)
-    cam = place_static_camera(rec.junctions, cfg.camera, rng)
-    dt = cfg.sumo.step_s
-    a = rec.row_agent
-    corners = box_corners(rec.x, rec.y, rec.heading, rec.length[a], rec.width[a], rec.height[a])
-    box, depth = project_boxes(corners, cam.K, cam.R, cam.t)
-    in_image, visible, occ = visibility(box, depth, rec.row_frame, cam.width, cam.height, cfg.visibility)
-    t = rec.row_frame.astype(np.float64) * dt
+    cam_cfg = cfg.camera
+    a, frame = rec.row_agent, rec.row_frame
+    keep_agents = np.ones(len(rec.agent_id), bool)
+    if cam_cfg.mode == "static":
+        cam = place_static_camera(rec.junctions, cam_cfg, rng)
+        R, t = cam.R, cam.t
+        cameras = _cameras_table(scene_id, np.array([-1]), cam.K, cam.R[None], cam.t[None], cam.width, cam.height)
+        rows = np.arange(len(a))
+    else:
+        ego = choose_ego(rec)
+        own = a == ego
+        ego_frames = frame[own]
+        Re, te = ego_poses(rec.x[own], rec.y[own], rec.heading[own], cam_cfg)
+        slot = np.full(rec.n_frames, -1)
+        slot[ego_frames] = np.arange(len(ego_frames))
+        rows = np.flatnonzero(~own & (slot[frame] >= 0))
+        R, t = Re[slot[frame[rows]]], te[slot[frame[rows]]]
+        keep_agents[ego] = False
+        cameras = _cameras_table(scene_id, ego_frames, cam_cfg.K, Re, te, cam_cfg.width, cam_cfg.height)
+    a, frame = a[rows], frame[rows]
+    x, y, heading = rec.x[rows], rec.y[rows], rec.heading[rows]
+    corners = box_corners(x, y, heading, rec.length[a], rec.width[a], rec.height[a])
+    box, depth = project_boxes(corners, cam_cfg.K, R, t)
+    in_image, visible, occ = visibility(box, depth, frame, cam_cfg.width, cam_cfg.height, cfg.visibility)
+    tt = frame.astype(np.float64) * cfg.sumo.step_s
     sensor = np.empty((len(a), 2))
     nearest = np.empty((len(a), 2))
     bounds = np.flatnonzero(np.diff(a)) + 1
     starts = np.concatenate([[0], bounds])
     ends = np.concatenate([bounds, [len(a)]])
-    xy = np.stack([rec.x, rec.y], axis=-1)
+    xy = np.stack([x, y], axis=-1)
     for i0, i1 in zip(starts, ends):  # one noise draw per agent (rows are sorted by agent, frame)
+        if i1 <= i0:
+            continue
         agent_rng = np.random.default_rng([seed, int(a[i0])])
         if cfg.sensor == "gps":
-            sensor[i0:i1], nearest[i0:i1] = simulate_gps(t[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
+            sensor[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
         else:  # odometry reports at the frame rate: both resamplings are the track itself
-            sensor[i0:i1] = nearest[i0:i1] = simulate_odometry(t[i0:i1], xy[i0:i1], cfg.odometry, agent_rng)
+            sensor[i0:i1] = nearest[i0:i1] = simulate_odometry(tt[i0:i1], xy[i0:i1], cfg.odometry, agent_rng)
+    present = np.zeros(len(rec.agent_id), bool)
+    present[a] = True
+    keep_agents &= present | (cam_cfg.mode == "static")
     ids = rec.agent_id
     tracks = {
-        "scene_id": np.full(len(a), scene_id, dtype=object), "agent_id": ids[a], "frame": rec.row_frame,
-        "t": t, "world_x": rec.x, "world_y": rec.y, "heading": rec.heading,
+        "scene_id": np.full(len(a), scene_id, dtype=object), "agent_id": ids[a], "frame": frame,
+        "t": tt, "world_x": x, "world_y": y, "heading": heading,
         "sensor_x": sensor[:, 0], "sensor_y": sensor[:, 1],
         "sensor_nearest_x": nearest[:, 0], "sensor_nearest_y": nearest[:, 1],
         "box_x": box[:, 0], "box_y": box[:, 1], "box_w": box[:, 2], "box_h": box[:, 3],
         "visible": visible, "in_image": in_image, "occlusion": occ,
     }
-    agents = {"scene_id": np.full(len(ids), scene_id, dtype=object), "agent_id": ids, "type": rec.agent_type,
-              "length": rec.length, "width": rec.width, "height": rec.height}
-    K = cam.K
-    camera = {"scene_id": np.array([scene_id], dtype=object), "frame": np.array([-1]),
-              "fx": [K[0, 0]], "fy": [K[1, 1]], "cx": [K[0, 2]], "cy": [K[1, 2]],
-              "width": [cam.width], "height": [cam.height]}
-    for k, name in enumerate(CAMERA_ROTATION):
-        camera[name] = [cam.R.flat[k]]
-    for k in range(3):
-        camera[f"t{k + 1}"] = [cam.t[k]]
-    return {"agents": agents, "tracks": tracks, "cameras": {k: np.asarray(v) for k, v in camera.items()}}
+    k = keep_agents
+    agents = {"scene_id": np.full(int(k.sum()), scene_id, dtype=object), "agent_id": ids[k],
+              "type": rec.agent_type[k], "length": rec.length[k], "width": rec.width[k], "height": rec.height[k]}
+    return {"agents": agents, "tracks": tracks, "cameras": cameras}
 
 
 def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], str]:
@@ -233,7 +282,7 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         splits=split_scenes(scene_ids, cfg.task.split_fractions),
         config=normalized_config(cfg, config),
         noise=noise_config(cfg),
-        camera_mode="static",
+        camera_mode=cfg.camera.mode,
         created_with=f"oostraj-bench {__version__}",
         extra={"image_size": [cfg.camera.width, cfg.camera.height]},
     )

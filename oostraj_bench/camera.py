@@ -46,28 +46,30 @@ def intrinsics(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
 
-def look_rotation(yaw: float, pitch: float, roll: float = 0.0) -> np.ndarray:
-    """World-to-camera rotation (3, 3) for a camera whose optical axis has the given angles.
+def look_rotation(yaw, pitch, roll=0.0) -> np.ndarray:
+    """World-to-camera rotation (..., 3, 3) for cameras whose optical axes have the given angles.
 
     Args:
         yaw: heading of the optical axis in the ground plane, radians, 0 along +x, CCW.
         pitch: downward tilt of the optical axis, radians (positive looks down).
         roll: rotation about the optical axis, radians (positive turns the image clockwise as
             seen by the camera, i.e. the right axis tilts down).
+        Scalars or arrays that broadcast to a common shape (...).
 
     Returns:
         ``R`` whose rows are the camera's x (right), y (down) and z (forward) axes in world
         coordinates.
     """
+    yaw, pitch, roll = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (yaw, pitch, roll)))
     cy, sy = np.cos(yaw), np.sin(yaw)
     cp, sp = np.cos(pitch), np.sin(pitch)
-    forward = np.array([cp * cy, cp * sy, -sp])
-    right = np.array([sy, -cy, 0.0])
+    forward = np.stack([cp * cy, cp * sy, -sp], axis=-1)
+    right = np.stack([sy, -cy, np.zeros_like(yaw)], axis=-1)
     down = np.cross(forward, right)
-    cr, sr = np.cos(roll), np.sin(roll)
+    cr, sr = np.cos(roll)[..., None], np.sin(roll)[..., None]
     right_r = cr * right + sr * down
     down_r = -sr * right + cr * down
-    return np.stack([right_r, down_r, forward])
+    return np.stack([right_r, down_r, forward], axis=-2)
 
 
 def camera_from_pose(
@@ -86,8 +88,16 @@ def camera_from_pose(
 
 
 def to_camera(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """World points (..., 3) to camera coordinates (..., 3), metres."""
-    return points @ R.T + t
+    """World points (..., 3) to camera coordinates (..., 3), metres.
+
+    ``R`` (3, 3) and ``t`` (3,) for one camera, or per row: ``R`` (M, 3, 3) and ``t`` (M, 3) for
+    points (M, 3) or (M, P, 3).
+    """
+    if R.ndim == 2:
+        return points @ R.T + t
+    if points.ndim == 2:
+        return np.einsum("mij,mj->mi", R, points) + t
+    return np.einsum("mij,mpj->mpi", R, points) + t[:, None, :]
 
 
 def project_points(
@@ -140,7 +150,8 @@ def project_boxes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bounding rectangles ``[x_min, y_min, w, h]`` (..., 4) px of projected 3D boxes (..., 8, 3).
 
-    Boxes are not clipped to the image. A box with any corner at depth <= the near plane is NaN.
+    One camera (``R`` (3, 3), ``t`` (3,)) or one per box (``R`` (M, 3, 3), ``t`` (M, 3) for
+    corners (M, 8, 3)). Boxes are not clipped to the image. A box with any corner at depth <= the near plane is NaN.
     Also returns the depth (...,) metres of each box's footprint centre (mean of bottom corners),
     used to order agents front to back.
     """

@@ -108,3 +108,37 @@ def test_odometry_sensor(tiny_config: dict, tmp_path: Path) -> None:
     np.testing.assert_allclose(sx[first], wx[first])
     np.testing.assert_allclose(sy[first], wy[first])
     assert np.hypot(sx - wx, sy - wy).max() > 0.1
+
+
+def test_ego_camera_moves_with_its_vehicle(tiny_config: dict, tmp_path: Path) -> None:
+    from oostraj_bench.camera import box_corners, project_boxes
+    from oostraj_bench.schema import CAMERA_ROTATION
+
+    cfg = copy.deepcopy(tiny_config)
+    cfg["camera"] = {"mode": "ego", "mount_height_m": 1.6, "pitch_deg": 3.0}
+    out = tmp_path / "ego"
+    generate(cfg, out, progress=False)
+    ds = read_dataset(out)
+    assert ds.meta.camera_mode == "ego"
+    cams = ds.cameras.filter(pc.equal(ds.cameras["scene_id"], "s0000"))
+    tr = ds.tracks.filter(pc.equal(ds.tracks["scene_id"], "s0000"))
+    frames = cams["frame"].to_numpy()
+    assert (frames >= 0).all() and np.array_equal(frames, np.arange(frames[0], frames[0] + len(frames)))
+    assert set(tr["frame"].to_numpy()) <= set(frames), "the scene is cut to the carrier's frames"
+    R = np.stack([cams[c].to_numpy() for c in CAMERA_ROTATION], axis=-1).reshape(-1, 3, 3)
+    t = np.stack([cams[c].to_numpy() for c in ("t1", "t2", "t3")], axis=-1)
+    centres = -np.einsum("fji,fj->fi", R, t)
+    assert np.ptp(centres[:, 0]) + np.ptp(centres[:, 1]) > 5.0, "the camera moves"
+    np.testing.assert_allclose(centres[:, 2], 1.6)
+    ids = set(ds.agents.filter(pc.equal(ds.agents["scene_id"], "s0000"))["agent_id"].to_pylist())
+    assert set(tr["agent_id"].to_pylist()) <= ids
+    # Every box is the projection by the camera of its own frame.
+    ag = {r["agent_id"]: r for r in ds.agents.filter(pc.equal(ds.agents["scene_id"], "s0000")).to_pylist()}
+    rows = tr.slice(0, 200).to_pylist()
+    K = np.array([[528.365, 0, 638.925], [0, 527.925, 359.28], [0, 0, 1.0]])
+    for r in rows[::20]:
+        f = int(np.flatnonzero(frames == r["frame"])[0])
+        a = ag[r["agent_id"]]
+        box, _ = project_boxes(box_corners(r["world_x"], r["world_y"], r["heading"], a["length"], a["width"], a["height"]),
+                               K, R[f], t[f])
+        np.testing.assert_allclose(box, [r["box_x"], r["box_y"], r["box_w"], r["box_h"]], rtol=1e-9, equal_nan=True)

@@ -47,8 +47,8 @@ def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
             rec = record(files, cfg.sumo, seed)
             t3 = time.perf_counter()
             cols = scene_tables(rec, cfg, f"s{i:04d}", seed)
-            for kind, c in cols.items():
-                parquet_bytes(table_from_columns(kind, c))
+            for kind in ("agents", "tracks", "cameras"):
+                parquet_bytes(table_from_columns(kind, cols[kind]))
             t4 = time.perf_counter()
         if k == 0:
             continue

@@ -28,6 +28,7 @@ from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_column
 from oostraj_bench.storage import Dataset, write_dataset
 from oostraj_bench.tasks import window_spec
 
+from generators.buildings import BuildingsConfig, blocked_fraction, drop_containing, place_buildings
 from generators.camera_rig import CameraConfig, ego_poses, place_static_camera
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
 from generators.visibility import VisibilityConfig, visibility
@@ -64,12 +65,13 @@ class GenerationConfig:
     visibility: VisibilityConfig
     gps: GpsNoiseConfig
     odometry: OdometryNoiseConfig
+    buildings: BuildingsConfig
     sensor: str = "gps"
 
 
 def parse_config(config: dict[str, Any]) -> GenerationConfig:
     """Validate a task config dict (parsed TOML); unknown tables or keys name themselves."""
-    known = {"task", "sumo", "camera", "visibility", "noise", "windows"}
+    known = {"task", "sumo", "camera", "visibility", "noise", "windows", "buildings"}
     unknown = sorted(set(config) - known)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown table (expected one of: {', '.join(sorted(known))})")
@@ -91,6 +93,7 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
         odometry=from_dict(OdometryNoiseConfig, noise.get("odometry", {}), "noise.odometry"),
+        buildings=from_dict(BuildingsConfig, config.get("buildings", {}), "buildings"),
         sensor=sensor,
     )
 
@@ -99,7 +102,7 @@ def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, A
     """The full config with every default filled in, as stored in ``dataset.json``."""
     return {
         "task": to_dict(cfg.task), "sumo": to_dict(cfg.sumo), "camera": to_dict(cfg.camera),
-        "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg),
+        "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg), "buildings": to_dict(cfg.buildings),
         "windows": to_dict(window_spec(raw)),
     }
 
@@ -158,9 +161,10 @@ def _cameras_table(scene_id: str, frames: np.ndarray, K: np.ndarray, R: np.ndarr
     return out
 
 
-def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
-    """Camera, boxes, visibility and sensor noise for one recorded scene, as schema columns.
+def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int) -> dict[str, Any]:
+    """Camera, buildings, boxes, visibility and sensor noise for one recorded scene.
 
+    Returns schema columns for ``agents``, ``tracks`` and ``cameras``, and ``buildings`` (B, 5).
     With an ego camera the carrier vehicle leaves the agents, and the scene is cut to the frames
     it is recorded in.
     """
@@ -173,6 +177,7 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         R, t = cam.R, cam.t
         cameras = _cameras_table(scene_id, np.array([-1]), cam.K, cam.R[None], cam.t[None], cam.width, cam.height)
         rows = np.arange(len(a))
+        centre = cam.center
     else:
         ego = choose_ego(rec)
         own = a == ego
@@ -184,11 +189,24 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         R, t = Re[slot[frame[rows]]], te[slot[frame[rows]]]
         keep_agents[ego] = False
         cameras = _cameras_table(scene_id, ego_frames, cam_cfg.K, Re, te, cam_cfg.width, cam_cfg.height)
+        centre = -np.einsum("mji,mj->mi", R, t)
     a, frame = a[rows], frame[rows]
     x, y, heading = rec.x[rows], rec.y[rows], rec.heading[rows]
     corners = box_corners(x, y, heading, rec.length[a], rec.width[a], rec.height[a])
     box, depth = project_boxes(corners, cam_cfg.K, R, t)
-    in_image, visible, occ = visibility(box, depth, frame, cam_cfg.width, cam_cfg.height, cfg.visibility)
+    buildings = np.zeros((0, 5))
+    blocked = None
+    if cfg.buildings.enabled:
+        # Their own stream of draws: the camera and the noise do not depend on the buildings.
+        buildings = place_buildings(rec.junctions, cfg.buildings, np.random.default_rng([seed, 1]))
+        if cam_cfg.mode == "static":
+            buildings = drop_containing(buildings, centre[:2])  # the pole stands on an open corner
+        ok = np.isfinite(box).all(axis=1)
+        points = np.concatenate([corners, corners.mean(axis=1, keepdims=True)], axis=1)   # (M, 9, 3)
+        blocked = np.zeros(len(a))
+        org = centre if centre.ndim == 1 else centre[ok]
+        blocked[ok] = blocked_fraction(org, points[ok], buildings)
+    in_image, visible, occ = visibility(box, depth, frame, cam_cfg.width, cam_cfg.height, cfg.visibility, blocked)
     tt = frame.astype(np.float64) * cfg.sumo.step_s
     sensor = np.empty((len(a), 2))
     nearest = np.empty((len(a), 2))
@@ -216,14 +234,16 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         "box_x": box[:, 0], "box_y": box[:, 1], "box_w": box[:, 2], "box_h": box[:, 3],
         "visible": visible, "in_image": in_image, "occlusion": occ,
     }
+    if blocked is not None:
+        tracks["occlusion_building"] = np.where(in_image, blocked, np.nan).astype(np.float32)
     k = keep_agents
     agents = {"scene_id": np.full(int(k.sum()), scene_id, dtype=object), "agent_id": ids[k],
               "type": rec.agent_type[k], "length": rec.length[k], "width": rec.width[k], "height": rec.height[k]}
-    return {"agents": agents, "tracks": tracks, "cameras": cameras}
+    return {"agents": agents, "tracks": tracks, "cameras": cameras, "buildings": buildings}
 
 
-def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], str]:
-    """Simulate and annotate scene ``index``; returns its tables and the SUMO version."""
+def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], list[list[float]], str]:
+    """Simulate and annotate scene ``index``; returns its tables, its buildings and SUMO's version."""
     seed = scene_seed(cfg.task.seed, index)
     scene_id = f"s{index:04d}"
     try:
@@ -233,7 +253,8 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], s
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
     cols = scene_tables(rec, cfg, scene_id, seed)
-    return {k: table_from_columns(k, v) for k, v in cols.items()}, rec.sumo_version
+    tables = {k: table_from_columns(k, cols[k]) for k in ("agents", "tracks", "cameras")}
+    return tables, cols["buildings"].tolist(), rec.sumo_version
 
 
 def _run_scene_job(args: tuple[GenerationConfig, int]):
@@ -257,7 +278,7 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
     n = cfg.task.n_scenes
     jobs = [(cfg, i) for i in range(n)]
-    results: list[tuple[dict[str, pa.Table], str] | None] = [None] * n
+    results: list[tuple[dict[str, pa.Table], list[list[float]], str] | None] = [None] * n
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
     try:
         if workers == 1:
@@ -274,17 +295,20 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         bar.close()
     tables = {k: pa.concat_tables([r[0][k] for r in results]) for k in ("agents", "tracks", "cameras")}
     scene_ids = [f"s{i:04d}" for i in range(n)]
+    extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
+    if cfg.buildings.enabled:
+        extra["buildings"] = {sid: r[1] for sid, r in zip(scene_ids, results)}
     meta = DatasetMeta(
         name=cfg.task.name,
         source="sumo",
-        source_version=results[0][1],
+        source_version=results[0][2],
         hz=1.0 / cfg.sumo.step_s,
         splits=split_scenes(scene_ids, cfg.task.split_fractions),
         config=normalized_config(cfg, config),
         noise=noise_config(cfg),
         camera_mode=cfg.camera.mode,
         created_with=f"oostraj-bench {__version__}",
-        extra={"image_size": [cfg.camera.width, cfg.camera.height]},
+        extra=extra,
     )
     ds = Dataset(meta=meta, agents=tables["agents"], tracks=tables["tracks"], cameras=tables["cameras"])
     return write_dataset(out, ds, overwrite=overwrite)

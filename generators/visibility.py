@@ -103,13 +103,20 @@ def occlusion_fraction(
 
 
 def visibility(
-    box: np.ndarray, depth: np.ndarray, frame: np.ndarray, width: int, height: int, cfg: VisibilityConfig
+    box: np.ndarray, depth: np.ndarray, frame: np.ndarray, width: int, height: int, cfg: VisibilityConfig,
+    blocked: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(in_image, visible, occlusion)`` for rows (M,) of boxes (M, 4) px and depths (M,) m."""
+    """``(in_image, visible, occlusion)`` for rows (M,) of boxes (M, 4) px and depths (M,) m.
+
+    ``blocked`` (M,) is the fraction hidden by static occluders (buildings), combined with the
+    agents' occlusion as independent: ``1 - (1 - agents) * (1 - blocked)``.
+    """
     c = box_centers(box)
     with np.errstate(invalid="ignore"):
         in_image = np.isfinite(box).all(axis=1) & (c[:, 0] >= 0) & (c[:, 0] < width) & (c[:, 1] >= 0) & (c[:, 1] < height)
     occ = occlusion_fraction(box, depth, frame, width, height, cfg.grid, targets=in_image)
+    if blocked is not None:
+        occ = 1.0 - (1.0 - occ) * (1.0 - blocked)
     with np.errstate(invalid="ignore"):
         visible = in_image & (depth <= cfg.max_range_m) & (np.nan_to_num(occ, nan=1.0) < cfg.max_occlusion)
     occ = np.where(in_image, occ, np.nan)

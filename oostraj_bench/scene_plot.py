@@ -1,8 +1,8 @@
 """A scene as a picture: the bird's-eye view beside the image plane (``oostraj plot``).
 
 Left: every agent's world track (pedestrians and vehicles in two colours, thicker where the
-camera sees it), the sensor track of the agents visible at the chosen frame, the camera and its
-field of view out to the detection range. Right: the image plane at the chosen frame, with the
+camera sees it), the sensor track of the agents visible at the chosen frame, the buildings
+(darker = taller), the camera and its field of view out to the detection range. Right: the image plane at the chosen frame, with the
 true boxes (not clipped) of every agent in front of the camera: solid when visible, dashed when
 out of sight, and the image and the extended plane [-W, 2W] x [-H, 2H] outlined.
 """
@@ -58,6 +58,9 @@ def plot_scene(ds: Dataset, scene: str, out: str | Path, frame: int | None = Non
     W, H = ds.meta.extra.get("image_size", [1280, 720])
 
     fig, (ax, im) = plt.subplots(1, 2, figsize=(15, 6.5), dpi=100, gridspec_kw={"width_ratios": [1, 1.3]})
+    for b in ds.meta.extra.get("buildings", {}).get(scene, []):
+        x0, y0, x1, y1, h = b
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.55", alpha=0.25 + 0.5 * min(h, 40.0) / 40.0, lw=0))
     order = np.argsort(agent, kind="stable")
     bounds = np.flatnonzero(agent[order][1:] != agent[order][:-1]) + 1
     for rows in np.split(order, bounds):

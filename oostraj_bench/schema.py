@@ -57,6 +57,9 @@ TRACKS_SCHEMA = pa.schema(
     ]
 )
 
+#: Optional tracks columns (synthetic data with buildings): the part of ``occlusion`` due to them.
+OPTIONAL_TRACKS = {"occlusion_building": pa.float32()}
+
 CAMERA_ROTATION = tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 CAMERAS_SCHEMA = pa.schema(
     [("scene_id", pa.string()), ("frame", pa.int32())]
@@ -113,7 +116,7 @@ class DatasetMeta:
 def validate_table(table: pa.Table, kind: str, where: str) -> None:
     """Check a table's columns and types against the schema of ``kind`` (agents/tracks/cameras).
 
-    Extra columns are allowed only for tracks and only with the ``imu_`` prefix.
+    Extra columns are allowed only for tracks: the ``imu_`` prefix and :data:`OPTIONAL_TRACKS`.
     """
     schema = TABLE_SCHEMAS[kind]
     for f in schema:
@@ -123,7 +126,10 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
         if got != f.type:
             raise DataError(f"{where}: column {f.name!r}: expected type {f.type}, got {got}")
     extra = [c for c in table.column_names if c not in schema.names]
-    bad = [c for c in extra if not (kind == "tracks" and c.startswith("imu_"))]
+    bad = [c for c in extra if not (kind == "tracks" and (c.startswith("imu_") or c in OPTIONAL_TRACKS))]
+    for c in extra:
+        if kind == "tracks" and c in OPTIONAL_TRACKS and table.schema.field(c).type != OPTIONAL_TRACKS[c]:
+            raise DataError(f"{where}: column {c!r}: expected type {OPTIONAL_TRACKS[c]}, got {table.schema.field(c).type}")
     if bad:
         raise DataError(f"{where}: unexpected column {bad[0]!r}")
     if kind == "agents":
@@ -139,8 +145,13 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
 
 
 def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
-    """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order."""
+    """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order.
+
+    Optional tracks columns (:data:`OPTIONAL_TRACKS`) present in ``columns`` follow the schema's.
+    """
     schema = TABLE_SCHEMAS[kind]
+    if kind == "tracks":
+        schema = pa.schema(list(schema) + [(c, t) for c, t in OPTIONAL_TRACKS.items() if c in columns])
     missing = [n for n in schema.names if n not in columns]
     if missing:
         raise DataError(f"{kind}: missing column {missing[0]!r}")

@@ -51,7 +51,7 @@ _BUILTIN = (
              "a small synth-urban-static for the demo and the tests (seconds to generate)",
              "generators/configs/synth-urban-static-mini.toml"),
     TaskSpec("synth-urban-ego-v1",
-             "SUMO grid, pedestrians and vehicles, camera on a moving SUMO vehicle facing forward",
+             "SUMO grid with buildings, pedestrians and vehicles, camera on a moving SUMO vehicle",
              "generators/configs/synth-urban-ego-v1.toml"),
     TaskSpec("synth-urban-ego-mini",
              "a small synth-urban-ego for the demo and the tests (seconds to generate)",

@@ -109,7 +109,8 @@ class Truth:
         world_future: (B, T_pred, 2) the same over the prediction window.
         camera_P: (B, T_obs + T_pred, 3, 4) projection matrices where the camera is known, else
             None (oracle references only).
-        reason: (B,) why the target is out of sight: ``fov``, ``range``, ``occlusion``, ``masked``.
+        reason: (B,) why the target is out of sight: ``fov``, ``range``, ``occlusion`` (by other
+            agents), ``building``, ``masked``.
         noise_rms: (B,) RMS sensor error over the observation, metres (NaN where unknown).
     """
 
@@ -173,6 +174,7 @@ class _Scene:
     visible: np.ndarray        # (A, F)
     in_image: np.ndarray       # (A, F)
     occlusion: np.ndarray      # (A, F)
+    occlusion_building: np.ndarray | None  # (A, F), where the dataset has buildings
     frame0: int
 
 
@@ -219,6 +221,8 @@ def _dense_scene(scene_id: str, tracks: pa.Table, agents: pa.Table) -> _Scene:
         visible=dense(["visible"], bool, False)[..., 0],
         in_image=dense(["in_image"], bool, False)[..., 0],
         occlusion=dense(["occlusion"], np.float32, np.nan)[..., 0],
+        occlusion_building=(dense(["occlusion_building"], np.float32, np.nan)[..., 0]
+                            if "occlusion_building" in tracks.column_names else None),
         frame0=f0,
     )
 
@@ -256,9 +260,16 @@ def image_size(ds: Dataset) -> tuple[int, int]:
 def _reasons(sc: _Scene, a: int, s: int, t_obs: int, max_occlusion: float) -> str:
     inimg = sc.in_image[a, s:s + t_obs]
     occ = np.nan_to_num(sc.occlusion[a, s:s + t_obs], nan=0.0)
+    hidden = inimg & (occ >= max_occlusion)
+    by_building = np.zeros_like(hidden)
+    if sc.occlusion_building is not None:
+        # The buildings' share of the occlusion decides: they hide at least half of what is hidden.
+        bld = np.nan_to_num(sc.occlusion_building[a, s:s + t_obs], nan=0.0)
+        by_building = hidden & (bld >= 0.5 * occ)
     counts = {
         "fov": int((~inimg).sum()),
-        "occlusion": int((inimg & (occ >= max_occlusion)).sum()),
+        "occlusion": int((hidden & ~by_building).sum()),
+        "building": int(by_building.sum()),
         "range": int((inimg & (occ < max_occlusion)).sum()),
     }
     return max(counts, key=lambda k: (counts[k], k == "fov"))

@@ -142,3 +142,31 @@ def test_ego_camera_moves_with_its_vehicle(tiny_config: dict, tmp_path: Path) ->
         box, _ = project_boxes(box_corners(r["world_x"], r["world_y"], r["heading"], a["length"], a["width"], a["height"]),
                                K, R[f], t[f])
         np.testing.assert_allclose(box, [r["box_x"], r["box_y"], r["box_w"], r["box_h"]], rtol=1e-9, equal_nan=True)
+
+
+def test_buildings_hide_agents(tiny_config: dict, tmp_path: Path) -> None:
+    from oostraj_bench.windows import WindowSpec, build_windows
+
+    cfg = copy.deepcopy(tiny_config)
+    cfg["buildings"] = {"enabled": True}
+    out = tmp_path / "bld"
+    generate(cfg, out, progress=False)
+    ds = read_dataset(out)
+    tr = ds.tracks
+    bld = tr["occlusion_building"].to_numpy(zero_copy_only=False)
+    occ = tr["occlusion"].to_numpy(zero_copy_only=False)
+    inimg = tr["in_image"].to_numpy(zero_copy_only=False)
+    assert np.isnan(bld[~inimg]).all() and (bld[inimg] > 0.5).mean() > 0.01
+    assert (occ[inimg] >= bld[inimg] - 1e-6).all(), "buildings are part of the occlusion"
+    vis = tr["visible"].to_numpy(zero_copy_only=False)
+    assert (occ[vis] < 0.5).all()
+    b = np.asarray(ds.meta.extra["buildings"]["s0000"])
+    assert b.shape[1] == 5 and len(b) > 10
+    cams = ds.cameras.filter(pc.equal(ds.cameras["scene_id"], "s0000")).to_pylist()[0]
+    R = np.array([cams[f"r{i}{j}"] for i in (1, 2, 3) for j in (1, 2, 3)]).reshape(3, 3)
+    c = -R.T @ np.array([cams["t1"], cams["t2"], cams["t3"]])
+    assert not ((b[:, 0] <= c[0]) & (c[0] <= b[:, 2]) & (b[:, 1] <= c[1]) & (c[1] <= b[:, 3])).any()
+    reasons = set()
+    for split in ("train", "val", "test"):
+        reasons |= set(build_windows(ds, split, WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6), 7).truth.reason)
+    assert "building" in reasons

@@ -30,6 +30,7 @@ from oostraj_bench.tasks import window_spec
 
 from generators.buildings import BuildingsConfig, blocked_fraction, drop_containing, place_buildings
 from generators.camera_rig import CameraConfig, ego_poses, place_static_camera
+from generators.highway import HighwayConfig, record_highway
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
 from generators.visibility import VisibilityConfig, visibility
 
@@ -49,10 +50,11 @@ class TaskSection:
         require(0 <= self.seed < 2**31 - 1, "task.seed", "an integer in [0, 2**31 - 1)", self.seed)
         f = self.split_fractions
         require(len(f) == 3 and all(x > 0 for x in f), "task.split_fractions", "three fractions > 0 (train, val, test)", f)
-        require(self.source == "sumo", "task.source", "'sumo'", self.source)
+        require(self.source in SOURCES, "task.source", f"one of {SOURCES}", self.source)
 
 
 SENSORS = ("gps", "odometry")
+SOURCES = ("sumo", "highway-env")
 
 
 @dataclass(frozen=True)
@@ -60,18 +62,24 @@ class GenerationConfig:
     """A parsed, validated synthetic-task config."""
 
     task: TaskSection
-    sumo: SumoGridConfig
+    sumo: SumoGridConfig | None
     camera: CameraConfig
     visibility: VisibilityConfig
     gps: GpsNoiseConfig
     odometry: OdometryNoiseConfig
     buildings: BuildingsConfig
+    highway: HighwayConfig | None = None
     sensor: str = "gps"
+
+    @property
+    def step_s(self) -> float:
+        """Seconds between frames (the simulator's step)."""
+        return self.sumo.step_s if self.sumo is not None else self.highway.step_s
 
 
 def parse_config(config: dict[str, Any]) -> GenerationConfig:
     """Validate a task config dict (parsed TOML); unknown tables or keys name themselves."""
-    known = {"task", "sumo", "camera", "visibility", "noise", "windows", "buildings"}
+    known = {"task", "sumo", "highway", "camera", "visibility", "noise", "windows", "buildings"}
     unknown = sorted(set(config) - known)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown table (expected one of: {', '.join(sorted(known))})")
@@ -86,14 +94,26 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     sensor = noise.get("sensor", "gps")
     require(sensor in SENSORS, "noise.sensor", f"one of {SENSORS}", sensor)
     window_spec(config)
+    task = from_dict(TaskSection, config["task"], "task")
+    on_highway = task.source == "highway-env"
+    for table, wanted in (("sumo", not on_highway), ("highway", on_highway)):
+        if table in config and not wanted:
+            raise ConfigError(f"{table}: this table is for another source than task.source = {task.source!r}")
+    camera = from_dict(CameraConfig, config.get("camera", {}), "camera")
+    if on_highway:
+        require(camera.mode == "ego", "camera.mode", "'ego' for task.source = 'highway-env'", camera.mode)
+    buildings = from_dict(BuildingsConfig, config.get("buildings", {}), "buildings")
+    if on_highway:
+        require(not buildings.enabled, "buildings.enabled", "false for task.source = 'highway-env'", buildings.enabled)
     return GenerationConfig(
-        task=from_dict(TaskSection, config["task"], "task"),
-        sumo=SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
-        camera=from_dict(CameraConfig, config.get("camera", {}), "camera"),
+        task=task,
+        sumo=None if on_highway else SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
+        highway=from_dict(HighwayConfig, config.get("highway", {}), "highway") if on_highway else None,
+        camera=camera,
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
         odometry=from_dict(OdometryNoiseConfig, noise.get("odometry", {}), "noise.odometry"),
-        buildings=from_dict(BuildingsConfig, config.get("buildings", {}), "buildings"),
+        buildings=buildings,
         sensor=sensor,
     )
 
@@ -101,7 +121,9 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
 def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, Any]:
     """The full config with every default filled in, as stored in ``dataset.json``."""
     return {
-        "task": to_dict(cfg.task), "sumo": to_dict(cfg.sumo), "camera": to_dict(cfg.camera),
+        "task": to_dict(cfg.task),
+        **({"sumo": to_dict(cfg.sumo)} if cfg.sumo is not None else {"highway": to_dict(cfg.highway)}),
+        "camera": to_dict(cfg.camera),
         "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg), "buildings": to_dict(cfg.buildings),
         "windows": to_dict(window_spec(raw)),
     }
@@ -161,12 +183,13 @@ def _cameras_table(scene_id: str, frames: np.ndarray, K: np.ndarray, R: np.ndarr
     return out
 
 
-def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int) -> dict[str, Any]:
+def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int,
+                 ego: int | None = None) -> dict[str, Any]:
     """Camera, buildings, boxes, visibility and sensor noise for one recorded scene.
 
     Returns schema columns for ``agents``, ``tracks`` and ``cameras``, and ``buildings`` (B, 5).
-    With an ego camera the carrier vehicle leaves the agents, and the scene is cut to the frames
-    it is recorded in.
+    With an ego camera the carrier vehicle (``ego``, or :func:`choose_ego`) leaves the agents,
+    and the scene is cut to the frames it is recorded in.
     """
     rng = np.random.default_rng(seed)
     cam_cfg = cfg.camera
@@ -179,7 +202,7 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         rows = np.arange(len(a))
         centre = cam.center
     else:
-        ego = choose_ego(rec)
+        ego = choose_ego(rec) if ego is None else ego
         own = a == ego
         ego_frames = frame[own]
         Re, te = ego_poses(rec.x[own], rec.y[own], rec.heading[own], cam_cfg)
@@ -207,7 +230,7 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         org = centre if centre.ndim == 1 else centre[ok]
         blocked[ok] = blocked_fraction(org, points[ok], buildings)
     in_image, visible, occ = visibility(box, depth, frame, cam_cfg.width, cam_cfg.height, cfg.visibility, blocked)
-    tt = frame.astype(np.float64) * cfg.sumo.step_s
+    tt = frame.astype(np.float64) * cfg.step_s
     sensor = np.empty((len(a), 2))
     nearest = np.empty((len(a), 2))
     bounds = np.flatnonzero(np.diff(a)) + 1
@@ -243,16 +266,20 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
 
 
 def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], list[list[float]], str]:
-    """Simulate and annotate scene ``index``; returns its tables, its buildings and SUMO's version."""
+    """Simulate and annotate scene ``index``; returns its tables, its buildings and the simulator's version."""
     seed = scene_seed(cfg.task.seed, index)
     scene_id = f"s{index:04d}"
+    ego = None
     try:
-        with tempfile.TemporaryDirectory(prefix=f"oostraj-{scene_id}-") as tmp:
-            files = build_scenario(cfg.sumo, seed, Path(tmp))
-            rec = record(files, cfg.sumo, seed)
+        if cfg.highway is not None:
+            rec, ego = record_highway(cfg.highway, seed)
+        else:
+            with tempfile.TemporaryDirectory(prefix=f"oostraj-{scene_id}-") as tmp:
+                files = build_scenario(cfg.sumo, seed, Path(tmp))
+                rec = record(files, cfg.sumo, seed)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
-    cols = scene_tables(rec, cfg, scene_id, seed)
+    cols = scene_tables(rec, cfg, scene_id, seed, ego)
     tables = {k: table_from_columns(k, cols[k]) for k in ("agents", "tracks", "cameras")}
     return tables, cols["buildings"].tolist(), rec.sumo_version
 
@@ -300,9 +327,9 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         extra["buildings"] = {sid: r[1] for sid, r in zip(scene_ids, results)}
     meta = DatasetMeta(
         name=cfg.task.name,
-        source="sumo",
+        source=cfg.task.source,
         source_version=results[0][2],
-        hz=1.0 / cfg.sumo.step_s,
+        hz=1.0 / cfg.step_s,
         splits=split_scenes(scene_ids, cfg.task.split_fractions),
         config=normalized_config(cfg, config),
         noise=noise_config(cfg),

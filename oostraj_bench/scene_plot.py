@@ -83,6 +83,10 @@ def plot_scene(ds: Dataset, scene: str, out: str | Path, frame: int | None = Non
         rng = float(ds.meta.config.get("visibility", {}).get("max_range_m", 50.0))
         ax.add_patch(Wedge(centre[:2], rng, yaw - half, yaw + half, alpha=0.12, color="k", label="field of view"))
         ax.plot(*centre[:2], "k^", ms=9, label="camera")
+        if ds.meta.camera_mode == "ego":  # a moving camera: show its neighbourhood at this frame
+            view = 2.5 * rng
+            ax.set_xlim(centre[0] - view, centre[0] + view)
+            ax.set_ylim(centre[1] - view, centre[1] + view)
     for k, c in COLOURS.items():
         if k in types.values():
             ax.plot([], [], color=c, label=k)

@@ -170,3 +170,51 @@ def test_buildings_hide_agents(tiny_config: dict, tmp_path: Path) -> None:
     for split in ("train", "val", "test"):
         reasons |= set(build_windows(ds, split, WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6), 7).truth.reason)
     assert "building" in reasons
+
+
+HIGHWAY = {
+    "task": {"name": "synth-highway-ego-mini", "source": "highway-env", "seed": 3, "n_scenes": 3,
+             "split_fractions": [0.34, 0.33, 0.33]},
+    "highway": {"lanes_count": 3, "vehicles_count": 20, "duration_s": 25.0, "warmup_s": 2.0},
+    "camera": {"mode": "ego", "mount_height_m": 1.5, "pitch_deg": 2.0, "forward_m": 2.0},
+    "windows": {"t_obs": 30, "t_pred": 20, "stride": 10, "max_context": 6, "min_context": 1},
+}
+
+
+def test_highway_env_scenes(tmp_path: Path) -> None:
+    from oostraj_bench.windows import WindowSpec, build_windows
+
+    out = tmp_path / "hw"
+    generate(copy.deepcopy(HIGHWAY), out, workers=2, progress=False)
+    ds = read_dataset(out)
+    assert ds.meta.source == "highway-env" and ds.meta.camera_mode == "ego" and ds.meta.hz == 10.0
+    assert set(ds.agents["type"].to_pylist()) == {"vehicle"}
+    tr = ds.tracks.filter(pc.equal(ds.tracks["scene_id"], "s0000"))
+    assert tr.num_rows == 20 * 250, "highway-env's 20 vehicles besides the ego (the camera's carrier) x 250 frames"
+    x = tr["world_x"].to_numpy()
+    same = tr["agent_id"].to_numpy(zero_copy_only=False)
+    same = same[1:] == same[:-1]
+    assert np.abs(np.diff(x)[same]).max() < 4.0, "smooth at 10 Hz: under 40 m/s between frames"
+    assert (tr["visible"].to_numpy(zero_copy_only=False)).any()
+    w = build_windows(ds, "train", WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6, min_context=1), 3)
+    assert len(w) > 0 and w.truth.camera_P is not None
+    generate(copy.deepcopy(HIGHWAY), tmp_path / "again", workers=1, progress=False)
+    for f in FILES:
+        assert (out / f).read_bytes() == (tmp_path / "again" / f).read_bytes(), f
+
+
+@pytest.mark.parametrize(
+    "patch,match",
+    [
+        ({"camera": {"mode": "static"}}, "camera.mode: expected 'ego'"),
+        ({"sumo": {}}, "sumo: this table is for another source"),
+        ({"highway": {"step_s": 0.5}}, "highway.step_s"),
+        ({"task": {"source": "carla"}}, "task.source"),
+    ],
+)
+def test_highway_config_errors(patch: dict, match: str, tmp_path: Path) -> None:
+    cfg = copy.deepcopy(HIGHWAY)
+    for table, values in patch.items():
+        cfg.setdefault(table, {}).update(values)
+    with pytest.raises(ConfigError, match=match):
+        generate(cfg, tmp_path / "x", progress=False)

@@ -10,6 +10,9 @@
 2. The paper metrics (MSE-D, MSE-P, SUM) over 100,000 windows against plain numpy computing the
    same MSE. Target: >= 0.5.
 3. Full scoring of 100,000 windows (every metric, strata, 1,000 scene-bootstrap resamples).
+4. highway-env generation against bare highway-env stepping of the same road (target >= 0.8).
+5. The Ray backend with 2 workers against 1 worker on 12 scenes, Ray start-up included (target >= 1.6x).
+6. Peak memory of generating 4x more scenes (target: within 10% of the smaller run).
 
 Run: ``make bench`` (or ``python benchmarks/run.py``).
 """
@@ -128,6 +131,74 @@ def bench_scoring(n: int = 100_000, T: int = 100, n_scenes: int = 200) -> dict[s
     return {"windows": n, "scenes": n_scenes, "score_s": time.perf_counter() - t0}
 
 
+def bench_highway(n_scenes: int = 2) -> dict[str, float]:
+    from generators.highway import record_highway, step_bare_highway
+    from generators.pipeline import parse_config, scene_seed, scene_tables
+    from oostraj_bench.schema import table_from_columns
+    from oostraj_bench.storage import parquet_bytes
+    from oostraj_bench.tasks import default_registry, read_task_config
+
+    cfg = parse_config(read_task_config(default_registry().get("synth-highway-ego-mini")))
+    bare = gen = 0.0
+    for i in range(n_scenes):
+        seed = scene_seed(cfg.task.seed, i)
+        t0 = time.perf_counter()
+        step_bare_highway(cfg.highway, seed)
+        t1 = time.perf_counter()
+        rec, ego = record_highway(cfg.highway, seed)
+        cols = scene_tables(rec, cfg, f"s{i:04d}", seed, ego)
+        for kind in ("agents", "tracks", "cameras"):
+            parquet_bytes(table_from_columns(kind, cols[kind]))
+        t2 = time.perf_counter()
+        bare += t1 - t0
+        gen += t2 - t1
+    return {"scenes": n_scenes, "bare_s": bare, "generate_s": gen, "ratio": bare / gen}
+
+
+def _mini_config(n_scenes: int) -> dict:
+    from oostraj_bench.tasks import default_registry, read_task_config
+
+    config = read_task_config(default_registry().get("synth-urban-static-mini"))
+    config["task"]["n_scenes"] = n_scenes
+    config["task"]["split_fractions"] = [0.5, 0.25, 0.25]
+    return config
+
+
+def bench_ray(n_scenes: int = 12) -> dict[str, float]:
+    from generators.pipeline import generate
+
+    times = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            generate(_mini_config(n_scenes), Path(tmp) / "d", workers=workers, progress=False, backend="ray")
+            times[workers] = time.perf_counter() - t0
+    return {"scenes": n_scenes, "one_s": times[1], "two_s": times[2], "speedup": times[1] / times[2]}
+
+
+def bench_memory(small: int = 3, factor: int = 4) -> dict[str, float]:
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, resource, sys, tempfile\n"
+        "from pathlib import Path\n"
+        "from generators.pipeline import generate\n"
+        "cfg = json.loads(sys.argv[1])\n"
+        "with tempfile.TemporaryDirectory() as tmp:\n"
+        "    generate(cfg, Path(tmp) / 'd', workers=1, progress=False)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)\n"
+    )
+    peak = {}
+    for n in (small, small * factor):
+        out = subprocess.run([sys.executable, "-c", code, json.dumps(_mini_config(n))], capture_output=True,
+                             text=True, check=True)
+        peak[n] = float(out.stdout.strip().splitlines()[-1])
+    return {"small": small, "large": small * factor, "small_mb": peak[small], "large_mb": peak[small * factor],
+            "growth": peak[small * factor] / peak[small] - 1.0}
+
+
 def main() -> None:
     g = bench_generation()
     print(f"generation  {g['scenes']} mini scenes, {g['frames']} frames: scenario build {g['build_s']:.2f} s, "
@@ -141,6 +212,15 @@ def main() -> None:
           f"ratio = {m['ratio']:.2f}  (target >= 0.5)")
     s = bench_scoring()
     print(f"scoring     {s['windows']} windows, {s['scenes']} scenes, all metrics + strata + 1000 bootstrap: {s['score_s']:.2f} s")
+    h = bench_highway()
+    print(f"highway     {h['scenes']} scenes: bare highway-env stepping {h['bare_s']:.2f} s, generation {h['generate_s']:.2f} s, "
+          f"ratio = {h['ratio']:.2f}  (target >= 0.8)")
+    r = bench_ray()
+    print(f"ray         {r['scenes']} mini scenes: 1 worker {r['one_s']:.1f} s, 2 workers {r['two_s']:.1f} s, "
+          f"speedup = {r['speedup']:.2f}x  (target >= 1.6)")
+    mem = bench_memory()
+    print(f"memory      peak RSS generating {mem['small']} scenes {mem['small_mb']:.0f} MB, {mem['large']} scenes "
+          f"{mem['large_mb']:.0f} MB: growth {100 * mem['growth']:+.1f}%  (target within 10%)")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ The dataset directory is written atomically: a failed run leaves nothing behind.
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
+import shutil
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -17,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from oostraj_bench import __version__
 from oostraj_bench.camera import box_corners, project_boxes
@@ -25,7 +28,8 @@ from oostraj_bench.errors import ConfigError, GenerationError, OostrajError
 from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig, simulate_gps, simulate_odometry
 from oostraj_bench.progress import progress_bar
 from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
-from oostraj_bench.storage import Dataset, write_dataset
+from oostraj_bench.atomic import write_bytes_atomic, write_text_atomic
+from oostraj_bench.storage import parquet_bytes, write_dataset_streaming
 from oostraj_bench.tasks import window_spec
 
 from generators.buildings import BuildingsConfig, blocked_fraction, drop_containing, place_buildings
@@ -284,12 +288,85 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
     return tables, cols["buildings"].tolist(), rec.sumo_version
 
 
-def _run_scene_job(args: tuple[GenerationConfig, int]):
-    return run_scene(*args)
+def _part(work: Path, scene_id: str, kind: str) -> Path:
+    return work / f"{scene_id}.{kind}.parquet"
 
 
-def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool = True, overwrite: bool = False) -> str:
+def run_scene_to_work(cfg: GenerationConfig, index: int, work: Path) -> str:
+    """Run scene ``index`` and keep its tables in the work directory ``work``; returns its id.
+
+    The scene's summary (``{scene}.json``: buildings, simulator version) is written last and
+    atomically: it marks the scene as finished for a resumed run.
+    """
+    tables, buildings, version = run_scene(cfg, index)
+    scene_id = f"s{index:04d}"
+    for kind, table in tables.items():
+        write_bytes_atomic(_part(work, scene_id, kind), parquet_bytes(table))
+    write_text_atomic(work / f"{scene_id}.json", json.dumps({"buildings": buildings, "version": version}))
+    return scene_id
+
+
+def _run_local(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, bar) -> None:
+    if workers == 1:
+        for i in todo:
+            run_scene_to_work(cfg, i, work)
+            bar.update(1)
+        return
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(run_scene_to_work, cfg, i, work) for i in todo]
+        try:
+            for fut in as_completed(futs):
+                fut.result()
+                bar.update(1)
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+
+
+def _run_ray(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, bar) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--backend ray: Ray is not installed (pip install 'oostraj-bench[ray]')") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                 _node_ip_address="127.0.0.1")
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_scene_to_work)
+        pending = [task.remote(cfg, i, work) for i in todo]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            try:
+                ray.get(done[0])
+            except ray.exceptions.RayTaskError as exc:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+                cause = exc.cause if isinstance(getattr(exc, "cause", None), OostrajError) else None
+                raise (cause or GenerationError(f"a Ray worker failed: {' '.join(str(exc).split())[:300]}")) from None
+            bar.update(1)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+BACKENDS = {"local": _run_local, "ray": _run_ray}
+
+
+def work_dir(out: Path) -> Path:
+    """Where a generation into ``out`` keeps its finished scenes until the dataset is written."""
+    return out.parent / f".{out.name}.work"
+
+
+def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool = True, overwrite: bool = False,
+             backend: str = "local") -> str:
     """Generate the dataset of a synthetic task config into ``out``; return its content hash.
+
+    Scenes stream through a work directory beside ``out`` (:func:`work_dir`): each finished scene
+    is kept there, so a killed run resumes where it stopped when started again with the same
+    config, and never leaves a partial dataset at ``out``. The dataset is then written scene by
+    scene (memory does not grow with the number of scenes) and the work directory removed.
 
     Args:
         config: the parsed task TOML (see ``generators/configs``).
@@ -297,45 +374,57 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         workers: worker processes; the result does not depend on it.
         progress: show a progress bar on stderr.
         overwrite: replace an existing dataset at ``out``.
+        backend: ``local`` (worker processes) or ``ray`` (a local Ray with ``workers`` CPUs);
+            the bytes do not depend on it.
     """
     cfg = parse_config(config)
+    out = Path(out)
     if workers < 1:
         raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
-    if Path(out).exists() and not overwrite:
+    if backend not in BACKENDS:
+        raise ConfigError(f"--backend: expected one of {tuple(BACKENDS)}, got {backend!r}")
+    if out.exists() and not overwrite:
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
+    full = normalized_config(cfg, config)
+    work = work_dir(out)
+    stamp = json.dumps(full, sort_keys=True)
+    if work.exists():
+        prev = work / "config.json"
+        if not prev.is_file() or prev.read_text() != stamp:
+            raise ConfigError(f"{work}: holds the scenes of another config (delete it to start afresh)")
+    else:
+        work.mkdir(parents=True)
+        write_text_atomic(work / "config.json", stamp)
     n = cfg.task.n_scenes
-    jobs = [(cfg, i) for i in range(n)]
-    results: list[tuple[dict[str, pa.Table], list[list[float]], str] | None] = [None] * n
+    scene_ids = [f"s{i:04d}" for i in range(n)]
+    todo = [i for i, sid in enumerate(scene_ids) if not (work / f"{sid}.json").is_file()]
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
+    bar.update(n - len(todo))
     try:
-        if workers == 1:
-            for i, job in enumerate(jobs):
-                results[i] = _run_scene_job(job)
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context("spawn")) as ex:
-                futs = {ex.submit(_run_scene_job, job): job[1] for job in jobs}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    bar.update(1)
+        if todo:
+            BACKENDS[backend](cfg, todo, work, workers, bar)
     finally:
         bar.close()
-    tables = {k: pa.concat_tables([r[0][k] for r in results]) for k in ("agents", "tracks", "cameras")}
-    scene_ids = [f"s{i:04d}" for i in range(n)]
+    summaries = [json.loads((work / f"{sid}.json").read_text()) for sid in scene_ids]
     extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
     if cfg.buildings.enabled:
-        extra["buildings"] = {sid: r[1] for sid, r in zip(scene_ids, results)}
+        extra["buildings"] = {sid: sm["buildings"] for sid, sm in zip(scene_ids, summaries)}
     meta = DatasetMeta(
         name=cfg.task.name,
         source=cfg.task.source,
-        source_version=results[0][2],
+        source_version=summaries[0]["version"],
         hz=1.0 / cfg.step_s,
         splits=split_scenes(scene_ids, cfg.task.split_fractions),
-        config=normalized_config(cfg, config),
+        config=full,
         noise=noise_config(cfg),
         camera_mode=cfg.camera.mode,
         created_with=f"oostraj-bench {__version__}",
         extra=extra,
     )
-    ds = Dataset(meta=meta, agents=tables["agents"], tracks=tables["tracks"], cameras=tables["cameras"])
-    return write_dataset(out, ds, overwrite=overwrite)
+
+    def parts(kind: str):
+        return (pq.read_table(_part(work, sid, kind)) for sid in scene_ids)
+
+    digest = write_dataset_streaming(out, meta, parts, overwrite=overwrite)
+    shutil.rmtree(work, ignore_errors=True)
+    return digest

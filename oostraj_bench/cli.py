@@ -38,7 +38,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         config, producer, name = read_task_config(spec), spec.producer, spec.id
     out = Path(args.out) if args.out else cache_path(name, config)
     digest = resolve(producer)(config, out, workers=args.workers, progress=not args.no_progress,
-                               overwrite=args.overwrite)
+                               overwrite=args.overwrite, backend=args.backend)
     print(f"wrote {out} (content hash {digest})")
     return 0
 
@@ -110,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", help="a task config TOML instead of a registered task")
     s.add_argument("--out", help="dataset directory to write (default: the task's cache under $OOSTRAJ_HOME)")
     s.add_argument("--workers", type=int, default=1, help="worker processes (result does not depend on it)")
+    s.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="worker processes (local) or a local Ray with --workers CPUs (ray); same bytes either way")
     s.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(fn=_cmd_generate)

@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import io
 import json
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +23,11 @@ from oostraj_bench.errors import DataError
 from oostraj_bench.schema import DatasetMeta, validate_table
 
 TABLE_FILES = ("agents", "tracks", "cameras")
+
+#: Rows per Parquet row group (about two mini scenes of tracks): it bounds the memory of a streamed
+#: write, and a streamed file and a one-shot file share it, so their bytes match.
+ROW_GROUP_ROWS = 1 << 17
+PARQUET_OPTIONS = {"compression": "zstd", "compression_level": 3, "use_dictionary": True, "write_statistics": True}
 
 
 @dataclass
@@ -38,9 +44,82 @@ class Dataset:
 def parquet_bytes(table: pa.Table) -> bytes:
     """Serialise ``table`` to Parquet bytes with fixed, deterministic options."""
     buf = io.BytesIO()
-    pq.write_table(table, buf, compression="zstd", compression_level=3, use_dictionary=True,
-                   write_statistics=True, row_group_size=1 << 20)
+    pq.write_table(table, buf, row_group_size=ROW_GROUP_ROWS, **PARQUET_OPTIONS)
     return buf.getvalue()
+
+
+def write_parquet_stream(path: Path, tables: Iterator[pa.Table], kind: str) -> None:
+    """Write tables of ``kind`` one after another into one Parquet file at ``path``.
+
+    Rows are buffered into row groups of :data:`ROW_GROUP_ROWS`, so memory stays bounded by one
+    row group plus one input table, and the bytes equal those of :func:`parquet_bytes` on the
+    concatenation.
+    """
+    writer = None
+    pending: list[pa.Table] = []
+    rows = 0
+
+    def flush(final: bool) -> None:
+        nonlocal pending, rows
+        if not pending:
+            return
+        buf = pa.concat_tables(pending)
+        n_full = buf.num_rows if final else (buf.num_rows // ROW_GROUP_ROWS) * ROW_GROUP_ROWS
+        if n_full:
+            writer.write_table(buf.slice(0, n_full), row_group_size=ROW_GROUP_ROWS)
+        rest = buf.slice(n_full)
+        pending, rows = ([rest] if rest.num_rows else []), rest.num_rows
+
+    try:
+        for i, table in enumerate(tables):
+            validate_table(table, kind, f"{kind}.parquet (part {i})")
+            if writer is None:
+                writer = pq.ParquetWriter(path, table.schema, **PARQUET_OPTIONS)
+            elif table.schema != writer.schema:
+                raise DataError(f"{kind}.parquet (part {i}): columns differ from the first part's")
+            pending.append(table)
+            rows += table.num_rows
+            if rows >= ROW_GROUP_ROWS:
+                flush(final=False)
+        if writer is None:
+            raise DataError(f"{kind}.parquet: no rows to write")
+        flush(final=True)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def file_hash(paths: list[Path]) -> str:
+    """:func:`content_hash` of files, read in chunks."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(p.stat().st_size.to_bytes(8, "little"))
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 22), b""):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable[[str], Iterator[pa.Table] | None],
+                            overwrite: bool = False) -> str:
+    """Write a dataset whose tables arrive in parts (e.g. one per scene), atomically.
+
+    ``parts(kind)`` yields the tables of ``agents``, ``tracks`` and ``cameras`` in order (None:
+    no such table). Returns the content hash, equal to :func:`write_dataset`'s on the same rows.
+    """
+    meta.validate()
+    with atomic_directory(path, overwrite=overwrite) as tmp:
+        files = []
+        for kind in TABLE_FILES:
+            stream = parts(kind)
+            if stream is None:
+                continue
+            f = tmp / f"{kind}.parquet"
+            write_parquet_stream(f, stream, kind)
+            files.append(f)
+        meta = dataclasses.replace(meta, content_hash=file_hash(files))
+        (tmp / "dataset.json").write_text(json.dumps(dataclasses.asdict(meta), indent=2, sort_keys=True) + "\n")
+    return meta.content_hash
 
 
 def content_hash(blobs: list[bytes]) -> str:

@@ -177,18 +177,21 @@ def bench_ray(n_scenes: int = 12) -> dict[str, float]:
 
 
 def bench_memory(small: int = 3, factor: int = 4) -> dict[str, float]:
+    """Peak resident memory (VmHWM: ru_maxrss would inherit the benchmark's own peak) of a fresh
+    process generating ``small`` and ``factor * small`` mini scenes with one worker."""
     import json
     import subprocess
     import sys
 
     code = (
-        "import json, resource, sys, tempfile\n"
+        "import json, sys, tempfile\n"
         "from pathlib import Path\n"
         "from generators.pipeline import generate\n"
         "cfg = json.loads(sys.argv[1])\n"
         "with tempfile.TemporaryDirectory() as tmp:\n"
         "    generate(cfg, Path(tmp) / 'd', workers=1, progress=False)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)\n"
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')][0]\n"
+        "print(int(hwm.split()[1]) / 1024.0)\n"
     )
     peak = {}
     for n in (small, small * factor):

@@ -69,6 +69,7 @@ def write_parquet_stream(path: Path, tables: Iterator[pa.Table], kind: str) -> N
             writer.write_table(buf.slice(0, n_full), row_group_size=ROW_GROUP_ROWS)
         rest = buf.slice(n_full)
         pending, rows = ([rest] if rest.num_rows else []), rest.num_rows
+        pa.default_memory_pool().release_unused()  # hand freed buffers back: memory stays flat
 
     try:
         for i, table in enumerate(tables):

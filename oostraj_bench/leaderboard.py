@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oostraj_bench.atomic import save_figure_atomic
 from oostraj_bench.results import ResultRecord
 from oostraj_bench.scoring import HIGHER_IS_BETTER
 
@@ -91,13 +92,7 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure_atomic(fig, path)
 
 
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.compute as pc
 
+from oostraj_bench.atomic import save_figure_atomic
 from oostraj_bench.errors import DataError
 from oostraj_bench.schema import CAMERA_ROTATION
 from oostraj_bench.storage import Dataset
@@ -113,10 +114,4 @@ def plot_scene(ds: Dataset, scene: str, out: str | Path, frame: int | None = Non
     im.set_xlabel("u (px)")
     im.set_ylabel("v (px)")
     fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure_atomic(fig, out)

@@ -85,6 +85,15 @@ def drop_containing(buildings: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return buildings[~inside]
 
 
+def distance_to_buildings(xy: np.ndarray, buildings: np.ndarray) -> np.ndarray:
+    """(S,) distance (m) from ground points (S, 2) to the nearest building footprint (inf: none)."""
+    if len(buildings) == 0:
+        return np.full(len(xy), np.inf)
+    dx = np.maximum(np.maximum(buildings[None, :, 0] - xy[:, None, 0], 0.0), xy[:, None, 0] - buildings[None, :, 2])
+    dy = np.maximum(np.maximum(buildings[None, :, 1] - xy[:, None, 1], 0.0), xy[:, None, 1] - buildings[None, :, 3])
+    return np.hypot(dx, dy).min(axis=1)
+
+
 def blocked_fraction(
     origin: np.ndarray, points: np.ndarray, buildings: np.ndarray, chunk: int = 1024
 ) -> np.ndarray:

@@ -32,7 +32,13 @@ from oostraj_bench.atomic import write_bytes_atomic, write_text_atomic
 from oostraj_bench.storage import parquet_bytes, write_dataset_streaming
 from oostraj_bench.tasks import window_spec
 
-from generators.buildings import BuildingsConfig, blocked_fraction, drop_containing, place_buildings
+from generators.buildings import (
+    BuildingsConfig,
+    blocked_fraction,
+    distance_to_buildings,
+    drop_containing,
+    place_buildings,
+)
 from generators.camera_rig import CameraConfig, ego_poses, place_static_camera
 from generators.highway import HighwayConfig, record_highway
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
@@ -241,12 +247,16 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
     starts = np.concatenate([[0], bounds])
     ends = np.concatenate([bounds, [len(a)]])
     xy = np.stack([x, y], axis=-1)
+    near = None
+    if len(buildings) and cfg.gps.multipath_near_m > 0:
+        def near(p: np.ndarray) -> np.ndarray:
+            return distance_to_buildings(p, buildings) <= cfg.gps.multipath_near_m
     for i0, i1 in zip(starts, ends):  # one noise draw per agent (rows are sorted by agent, frame)
         if i1 <= i0:
             continue
         agent_rng = np.random.default_rng([seed, int(a[i0])])
         if cfg.sensor == "gps":
-            sensor[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], cfg.gps, agent_rng)
+            sensor[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], cfg.gps, agent_rng, near)
         else:  # odometry reports at the frame rate: both resamplings are the track itself
             sensor[i0:i1] = nearest[i0:i1] = simulate_odometry(tt[i0:i1], xy[i0:i1], cfg.odometry, agent_rng)
     present = np.zeros(len(rec.agent_id), bool)

@@ -15,6 +15,7 @@ drifts with time instead of staying bounded as GPS error does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,9 @@ class GpsNoiseConfig:
     """Parameters of the GPS error model; distances in metres, times in seconds.
 
     The stationary per-axis error standard deviation, outliers aside, is
-    ``sqrt(sigma_white_m**2 + sigma_bias_m**2)``.
+    ``sqrt(sigma_white_m**2 + sigma_bias_m**2)``. Where the scene has buildings and
+    ``multipath_near_m > 0``, fixes within that distance of a building are multipath outliers
+    ``multipath_factor`` times as often.
     """
 
     rate_hz: float = 1.0
@@ -38,6 +41,8 @@ class GpsNoiseConfig:
     outlier_prob: float = 0.01
     outlier_sigma_m: float = 8.0
     dropout_prob: float = 0.02
+    multipath_near_m: float = 0.0
+    multipath_factor: float = 4.0
 
     def __post_init__(self) -> None:
         w = "noise.gps"
@@ -48,6 +53,8 @@ class GpsNoiseConfig:
         require(0 <= self.outlier_prob < 1, f"{w}.outlier_prob", "a probability in [0, 1)", self.outlier_prob)
         require(self.outlier_sigma_m >= 0, f"{w}.outlier_sigma_m", "a sigma >= 0 m", self.outlier_sigma_m)
         require(0 <= self.dropout_prob < 1, f"{w}.dropout_prob", "a probability in [0, 1)", self.dropout_prob)
+        require(self.multipath_near_m >= 0, f"{w}.multipath_near_m", "a distance >= 0 m", self.multipath_near_m)
+        require(self.multipath_factor >= 1, f"{w}.multipath_factor", "a factor >= 1", self.multipath_factor)
 
     @property
     def stationary_sigma_m(self) -> float:
@@ -68,15 +75,17 @@ def gauss_markov(n: int, dt: float, sigma: float, tau: float, rng: np.random.Gen
     return lfilter([1.0], [1.0, -phi], drive, axis=0)
 
 
-def sample_gps_errors(n: int, cfg: GpsNoiseConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def sample_gps_errors(n: int, cfg: GpsNoiseConfig, rng: np.random.Generator,
+                      outlier_prob: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Errors (n, 2) metres of ``n`` consecutive GPS fixes, and the kept mask (n,) after dropouts.
 
-    At least one fix is always kept.
+    ``outlier_prob`` (n,) overrides ``cfg.outlier_prob`` per fix (the draws are the same either
+    way). At least one fix is always kept.
     """
     dt = 1.0 / cfg.rate_hz
     err = rng.standard_normal((n, 2)) * cfg.sigma_white_m
     err += gauss_markov(n, dt, cfg.sigma_bias_m, cfg.tau_bias_s, rng)
-    outlier = rng.random(n) < cfg.outlier_prob
+    outlier = rng.random(n) < (cfg.outlier_prob if outlier_prob is None else outlier_prob)
     err += outlier[:, None] * rng.standard_normal((n, 2)) * cfg.outlier_sigma_m
     kept = rng.random(n) >= cfg.dropout_prob
     if n and not kept.any():
@@ -100,7 +109,8 @@ def resample(t_fix: np.ndarray, xy_fix: np.ndarray, t: np.ndarray) -> tuple[np.n
 
 
 def simulate_gps(
-    t: np.ndarray, xy: np.ndarray, cfg: GpsNoiseConfig, rng: np.random.Generator
+    t: np.ndarray, xy: np.ndarray, cfg: GpsNoiseConfig, rng: np.random.Generator,
+    near_building: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Noisy GPS of one agent, resampled to its frame times.
 
@@ -109,6 +119,8 @@ def simulate_gps(
         xy: (T, 2) true positions at those times, metres.
         cfg: the error model.
         rng: the source of every draw.
+        near_building: maps fix positions (S, 2) m to (S,) bool, True within
+            ``cfg.multipath_near_m`` of a building (more multipath there); None: no buildings.
 
     Returns:
         ``(interpolated, nearest)``, each (T, 2) metres.
@@ -121,7 +133,10 @@ def simulate_gps(
     t_fix = t[0] + phase + dt * np.arange(max(n, 1))
     t_fix = np.minimum(t_fix, t[-1])
     true_fix = np.stack([np.interp(t_fix, t, xy[:, 0]), np.interp(t_fix, t, xy[:, 1])], axis=-1)
-    err, kept = sample_gps_errors(len(t_fix), cfg, rng)
+    prob = None
+    if near_building is not None and cfg.multipath_near_m > 0:
+        prob = np.where(near_building(true_fix), min(cfg.outlier_prob * cfg.multipath_factor, 1.0), cfg.outlier_prob)
+    err, kept = sample_gps_errors(len(t_fix), cfg, rng, prob)
     return resample(t_fix[kept], true_fix[kept] + err[kept], t)
 
 

@@ -44,3 +44,12 @@ def test_drop_containing_and_validation() -> None:
         BuildingsConfig(min_height_m=10.0, max_height_m=5.0)
     with pytest.raises(ConfigError, match="buildings.lots_per_side"):
         BuildingsConfig(lots_per_side=0)
+
+
+def test_distance_to_buildings() -> None:
+    from generators.buildings import distance_to_buildings
+
+    b = np.array([[0.0, 0.0, 10.0, 10.0, 5.0], [20.0, 0.0, 30.0, 10.0, 5.0]])
+    d = distance_to_buildings(np.array([[5.0, 5.0], [15.0, 5.0], [13.0, 14.0], [-3.0, -4.0]]), b)
+    np.testing.assert_allclose(d, [0.0, 5.0, 5.0, 5.0])
+    assert np.isinf(distance_to_buildings(np.zeros((1, 2)), np.zeros((0, 5)))).all()

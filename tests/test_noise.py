@@ -105,3 +105,19 @@ def test_odometry_error_drifts_and_is_seeded() -> None:
 def test_odometry_config_validation() -> None:
     with pytest.raises(ConfigError, match="noise.odometry.sigma_speed_frac"):
         OdometryNoiseConfig(sigma_speed_frac=-0.1)
+
+
+def test_multipath_near_buildings_raises_the_outlier_rate_only_there() -> None:
+    cfg = GpsNoiseConfig(sigma_white_m=0.0, sigma_bias_m=0.0, outlier_prob=0.02, outlier_sigma_m=10.0,
+                         dropout_prob=0.0, multipath_near_m=5.0, multipath_factor=4.0)
+    t = np.arange(200_000) * 1.0
+    xy = np.zeros((len(t), 2))
+    rates = []
+    for near in (lambda p: np.ones(len(p), bool), lambda p: np.zeros(len(p), bool), None):
+        lin, _ = simulate_gps(t, xy, cfg, np.random.default_rng(0), near)
+        rates.append(float((np.abs(lin).sum(axis=1) > 0).mean()))
+    # Frames interpolate between two fixes: a frame is off when either neighbour is an outlier.
+    expect = [1 - (1 - 0.08) ** 2, 1 - (1 - 0.02) ** 2]
+    assert abs(rates[0] - expect[0]) < 0.005 and abs(rates[1] - expect[1]) < 0.003 and rates[1] == rates[2]
+    with pytest.raises(ConfigError, match="noise.gps.multipath_factor"):
+        GpsNoiseConfig(multipath_factor=0.5)

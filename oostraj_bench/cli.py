@@ -59,6 +59,30 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_inputs(args: argparse.Namespace) -> int:
+    from oostraj_bench.harness import load_task
+    from oostraj_bench.submission import export_inputs
+
+    task = load_task(args.task, data=args.data, progress=not args.no_progress)
+    windows = {"train": task.train, "val": task.val, "test": task.test}[args.split]
+    out = export_inputs(windows.inputs, task.dataset.meta.content_hash, args.out)
+    print(f"wrote {out} ({len(windows)} {args.split} windows, no truth; task hash {task.dataset.meta.content_hash[:12]})")
+    return 0
+
+
+def _cmd_score(args: argparse.Namespace) -> int:
+    from oostraj_bench.harness import load_task, score_predictions
+    from oostraj_bench.results import write_record
+
+    task = load_task(args.task, data=args.data, progress=not args.no_progress)
+    rec = score_predictions(task, args.predictions, name=args.name, seed=args.seed, n_boot=args.n_boot)
+    path = write_record(args.results, rec)
+    m = rec.score["metrics"]
+    print(f"{rec.task} {rec.name}: SUM {m['sum']['mean']:.2f} [{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  "
+          f"MSE-D {m['mse_d']['mean']:.2f}  MSE-P {m['mse_p']['mean']:.2f} ({rec.n_windows['test']} test windows) -> {path}")
+    return 0
+
+
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from oostraj_bench.atomic import write_text_atomic
     from oostraj_bench.leaderboard import render_markdown
@@ -128,6 +152,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples for the intervals")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_evaluate)
+
+    s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth) for a predictions-file submission")
+    s.add_argument("--task", required=True)
+    s.add_argument("--split", choices=("train", "val", "test"), default="test")
+    s.add_argument("--out", required=True, help=".npz file to write")
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_export_inputs)
+
+    s = sub.add_parser("score", help="score a predictions file (.npz or .parquet) for a task's test windows")
+    s.add_argument("--task", required=True)
+    s.add_argument("--predictions", required=True)
+    s.add_argument("--name", help="display name on the board (default: the file's stem)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    s.add_argument("--results", default="runs/results")
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--n-boot", type=int, default=1000)
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_score)
 
     s = sub.add_parser("info", help="print a dataset's statistics")
     s.add_argument("dataset", help="a dataset directory")

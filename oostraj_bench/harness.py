@@ -112,17 +112,33 @@ def evaluate(
     inputs = read_only(task.test.inputs)
     raw, pred_wall, pred_cpu = _timed(model.predict, inputs)
     pred = validate_prediction(raw, task.test.inputs, model_spec)
+    timing = {"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu, "predict_wall_s": pred_wall, "predict_cpu_s": pred_cpu}
+    return _record(task, pred, model_spec, name or model_spec.split(":")[1], config, seed, timing, n_boot, reference)
+
+
+def score_predictions(task: TaskData, path: str | Path, name: str | None = None, seed: int = 0,
+                      n_boot: int = 1000) -> ResultRecord:
+    """Score a predictions file (see :mod:`oostraj_bench.submission`) for ``task``'s test windows."""
+    from oostraj_bench.submission import read_predictions
+
+    pred = read_predictions(path, task.test.inputs, task.dataset.meta.content_hash)
+    return _record(task, pred, "predictions-file", name or Path(path).stem, {"file": Path(path).name}, seed,
+                   {}, n_boot, False)
+
+
+def _record(task: TaskData, pred, model_spec: str, name: str, config: dict[str, Any], seed: int,
+            timing: dict[str, float], n_boot: int, reference: bool) -> ResultRecord:
     result = score(pred, task.test.inputs, task.test.truth, n_boot=n_boot, seed=seed)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(
         task=task.task,
         task_hash=task.dataset.meta.content_hash,
         model=model_spec,
-        name=name or model_spec.split(":")[1],
+        name=name,
         config=config,
         seed=int(seed),
         score=result,
-        timing={"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu, "predict_wall_s": pred_wall, "predict_cpu_s": pred_cpu},
+        timing=timing,
         peak_rss_mb=peak,
         n_windows={"train": len(task.train), "val": len(task.val), "test": len(task.test)},
         package_version=__version__,

@@ -48,15 +48,31 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import evaluate_and_write, load_task
 
     config = load_config_file(args.config) if args.config else {}
+    seeds = _seeds(args.seeds) if args.seeds else [args.seed]
     task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
-    rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=args.seed,
-                                   name=args.name, n_boot=args.n_boot)
-    m = rec.score["metrics"]
-    print(f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
-          f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
-          f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
-          f"({rec.n_windows['test']} test windows) -> {path}")
+    sums = []
+    for seed in seeds:
+        rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=seed,
+                                       name=args.name, n_boot=args.n_boot)
+        m = rec.score["metrics"]
+        sums.append(m["sum"]["mean"])
+        print(f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
+              f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
+              f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
+              f"({rec.n_windows['test']} test windows) -> {path}")
+    if len(seeds) > 1:
+        print(f"over {len(seeds)} seeds: SUM mean {sum(sums) / len(sums):.2f}, min {min(sums):.2f}, max {max(sums):.2f}")
     return 0
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {text!r}: expected distinct comma-separated integers, e.g. 0,1,2")
+    return seeds
 
 
 def _cmd_export_inputs(args: argparse.Namespace) -> int:
@@ -145,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", required=True, help="module:Class, e.g. baselines.geometric:HomographyCV")
     s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seeds", help="several seeds, e.g. 0,1,2: one record each; the board shows mean and spread")
     s.add_argument("--name", help="display name on the board (default: the class name)")
     s.add_argument("--results", default="runs/results", help="directory of result records")
     s.add_argument("--data", help="a dataset directory of this task (default: the cache)")

@@ -177,3 +177,31 @@ def test_info_and_plot(home: Path, tiny_dataset: Path, capsys) -> None:
 def test_masked_task_is_registered(capsys) -> None:
     code, out, _ = run(capsys, "tasks")
     assert "synth-urban-masked-v1" in out and "synth-urban-masked-mini" in out
+
+
+def test_several_seeds_aggregate_on_the_board(home: Path, tiny_dataset: Path, capsys) -> None:
+    res = home / "seeds"
+    code, out, err = evaluate(capsys, tiny_dataset, res, "baselines.calibrated:CalibratedPinhole", "--seeds", "0,1,2")
+    assert code == 0, err
+    assert "over 3 seeds" in out and len(list(res.glob("*.json"))) == 3
+    code, out, _ = run(capsys, "leaderboard", "--results", str(res))
+    assert "| CalibratedPinhole `baselines.calibrated:CalibratedPinhole` | 3 |" in out
+    code, _, err = evaluate(capsys, tiny_dataset, res, "baselines.constant:SensorConstant", "--seeds", "0,x")
+    assert code == 2 and "--seeds '0,x'" in err
+
+
+def test_concurrent_evaluations_into_one_directory_lose_nothing(home: Path, tiny_dataset: Path) -> None:
+    import subprocess
+    import sys
+
+    res = home / "shared"
+    cmd = [sys.executable, "-m", "oostraj_bench.cli", "evaluate", "--task", "synth-urban-static-mini", "--data",
+           str(tiny_dataset), "--results", str(res), "--n-boot", "20", "--no-progress"]
+    procs = [subprocess.Popen(cmd + ["--model", m], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+             for m in ("baselines.constant:SensorConstant", "baselines.geometric:HomographyCV")]
+    procs += [subprocess.Popen(cmd + ["--model", "baselines.constant:SensorConstant", "--seed", str(s)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for s in (1, 2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read().decode()[-500:]
+    recs = [read_record(p) for p in sorted(res.glob("*.json"))]
+    assert len(recs) == 4 and not list(res.glob(".*"))

@@ -75,6 +75,19 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _cmd_oracle(args: argparse.Namespace) -> int:
+    from oostraj_bench.harness import evaluate_oracle, load_task
+    from oostraj_bench.results import write_record
+
+    task = load_task(args.task, data=args.data, progress=not args.no_progress)
+    rec = evaluate_oracle(task, seed=args.seed, n_boot=args.n_boot)
+    path = write_record(args.results, rec)
+    m = rec.score["metrics"]
+    print(f"{rec.task} oracle reference: SUM {m['sum']['mean']:.2f} [{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  "
+          f"ADE-P {m['ade_p']['mean']:.1f} px -> {path}")
+    return 0
+
+
 def _cmd_export_inputs(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import load_task
     from oostraj_bench.submission import export_inputs
@@ -169,6 +182,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples for the intervals")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_evaluate)
+
+    s = sub.add_parser("oracle", help="score the oracle reference (true camera + tuned RTS smoother), not a submission")
+    s.add_argument("--task", required=True)
+    s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    s.add_argument("--results", default="runs/results")
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--n-boot", type=int, default=1000)
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_oracle)
 
     s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth) for a predictions-file submission")
     s.add_argument("--task", required=True)

@@ -126,6 +126,22 @@ def score_predictions(task: TaskData, path: str | Path, name: str | None = None,
                    {}, n_boot, False)
 
 
+def evaluate_oracle(task: TaskData, seed: int = 0, n_boot: int = 1000) -> ResultRecord:
+    """The oracle reference (:mod:`oostraj_bench.oracle`) on ``task``: true camera, tuned smoother."""
+    from oostraj_bench.oracle import oracle_predict, process_noise
+
+    if task.test.truth.camera_P is None:
+        raise DataError(f"task {task.task!r}: the oracle needs the true camera, and this dataset has none")
+    gps = task.dataset.meta.noise.get("gps", {})
+    w0, c0 = time.perf_counter(), time.process_time()
+    q = process_noise(task.train, task.test.inputs.dt)
+    pred = validate_prediction(oracle_predict(task.test.inputs, task.test.truth, gps, q), task.test.inputs, "oracle")
+    timing = {"fit_wall_s": 0.0, "fit_cpu_s": 0.0, "predict_wall_s": time.perf_counter() - w0,
+              "predict_cpu_s": time.process_time() - c0}
+    return _record(task, pred, "oostraj_bench.oracle:oracle_predict", "Oracle (true camera + RTS smoother)",
+                   {"process_noise": q}, seed, timing, n_boot, True)
+
+
 def _record(task: TaskData, pred, model_spec: str, name: str, config: dict[str, Any], seed: int,
             timing: dict[str, float], n_boot: int, reference: bool) -> ResultRecord:
     result = score(pred, task.test.inputs, task.test.truth, n_boot=n_boot, seed=seed)

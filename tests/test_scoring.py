@@ -41,3 +41,22 @@ def test_multimodal_scores_the_most_probable_mode_and_min_over_modes(synth_path:
 
 def test_noise_levels() -> None:
     assert noise_level(np.array([0.5, 3.0, 9.0, np.nan])).tolist() == ["<2m", "2-4m", ">=4m", "unknown"]
+
+
+def test_oracle_is_near_exact_without_noise_and_beats_the_baselines(synth_path: Path, tiny_dataset: Path) -> None:
+    from oostraj_bench.harness import evaluate, evaluate_oracle, load_task
+    from oostraj_bench.oracle import oracle_predict
+    from oostraj_bench import metrics as M
+
+    w = build_windows(read_dataset(synth_path), "test", SPEC, seed=0)
+    pred = validate_prediction(oracle_predict(w.inputs, w.truth, {"sigma_white_m": 0.1, "sigma_bias_m": 0.0,
+                                                                   "rate_hz": 10.0}, {"pedestrian": 0.01}), w.inputs, "o")
+    assert M.ade(pred.denoised_box, w.truth.box_obs).max() < 3.0
+    assert M.ade(pred.future_box, w.truth.box_future).max() < 3.0
+    task = load_task("synth-urban-static-mini", data=tiny_dataset, progress=False)
+    oracle = evaluate_oracle(task, n_boot=20)
+    assert oracle.reference and oracle.name.startswith("Oracle")
+    # The tiny task's single test scene has its targets a few metres from the pole, where GPS
+    # error dominates; the oracle still beats a camera estimated per window.
+    base = evaluate(task, "baselines.geometric:HomographyCV", n_boot=20)
+    assert oracle.score["metrics"]["sum"]["mean"] < base.score["metrics"]["sum"]["mean"]

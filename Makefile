@@ -50,6 +50,8 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.constant:SensorConstant --config baselines/configs/sensor_position.toml \
 		--name SensorConstant-position
+	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
+		--model baselines.kalman:KalmanHomography
 	$(BIN)/oostraj oracle --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
 	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md
 

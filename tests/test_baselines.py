@@ -78,3 +78,23 @@ def test_calibrated_pinhole_learns_the_rig_and_is_exact_without_noise(tmp_path: 
     pred = validate_prediction(model.predict(test.inputs), test.inputs, "test")
     assert M.ade(pred.denoised_box, test.truth.box_obs).max() < 6.0
     assert M.ade(pred.future_box, test.truth.box_future).max() < 6.0
+
+
+def test_kalman_learns_the_noise_and_smooths(tmp_path: Path, tiny_dataset: Path) -> None:
+    from baselines.kalman import KalmanHomography, fix_interval
+    from oostraj_bench.harness import load_task
+
+    task = load_task("synth-urban-static-mini", data=tiny_dataset, progress=False)
+    model = KalmanHomography()
+    with pytest.raises(RuntimeError, match="before fit"):
+        model.predict(task.test.inputs)
+    model.fit(task.train)
+    assert model.every == 10, "1 Hz GPS at 10 Hz frames"
+    assert 1.0 < model.r_m2 < 25.0
+    pred = validate_prediction(model.predict(task.test.inputs), task.test.inputs, "t")
+    raw = task.test.inputs.target_sensor - task.test.truth.world_obs
+    smooth = pred.denoised_world - task.test.truth.world_obs
+    assert np.sqrt(np.mean(smooth ** 2)) < np.sqrt(np.mean(raw ** 2)), "the smoother removes some noise"
+    steps = np.zeros((1, 21, 2))
+    steps[0, 10:] = 1.0
+    assert fix_interval(steps) == 20

@@ -54,15 +54,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for seed in seeds:
         rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=seed,
                                        name=args.name, n_boot=args.n_boot)
-        m = rec.score["metrics"]
-        sums.append(m["sum"]["mean"])
-        print(f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
-              f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
-              f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
-              f"({rec.n_windows['test']} test windows) -> {path}")
+        sums.append(rec.score["metrics"]["sum"]["mean"])
+        print(_summary(rec, path))
     if len(seeds) > 1:
         print(f"over {len(seeds)} seeds: SUM mean {sum(sums) / len(sums):.2f}, min {min(sums):.2f}, max {max(sums):.2f}")
     return 0
+
+
+def _summary(rec, path: Path) -> str:
+    """One line for a written record: its headline figures and where it went."""
+    m = rec.score["metrics"]
+    return (f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
+            f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
+            f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
+            f"({rec.n_windows['test']} test windows) -> {path}")
 
 
 def _seeds(text: str) -> list[int]:
@@ -81,10 +86,7 @@ def _cmd_oracle(args: argparse.Namespace) -> int:
 
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     rec = evaluate_oracle(task, seed=args.seed, n_boot=args.n_boot)
-    path = write_record(args.results, rec)
-    m = rec.score["metrics"]
-    print(f"{rec.task} oracle reference: SUM {m['sum']['mean']:.2f} [{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  "
-          f"ADE-P {m['ade_p']['mean']:.1f} px -> {path}")
+    print(_summary(rec, write_record(args.results, rec)))
     return 0
 
 
@@ -105,10 +107,7 @@ def _cmd_score(args: argparse.Namespace) -> int:
 
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     rec = score_predictions(task, args.predictions, name=args.name, seed=args.seed, n_boot=args.n_boot)
-    path = write_record(args.results, rec)
-    m = rec.score["metrics"]
-    print(f"{rec.task} {rec.name}: SUM {m['sum']['mean']:.2f} [{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  "
-          f"MSE-D {m['mse_d']['mean']:.2f}  MSE-P {m['mse_p']['mean']:.2f} ({rec.n_windows['test']} test windows) -> {path}")
+    print(_summary(rec, write_record(args.results, rec)))
     return 0
 
 

@@ -53,7 +53,7 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.kalman:KalmanHomography
 	$(BIN)/oostraj oracle --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
-	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md
+	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html
 
 clean:
 	rm -rf runs $(VENV)

@@ -120,6 +120,11 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     for p in problems:
         print(f"oostraj: warning: skipped {p}", file=sys.stderr)
     md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None)
+    if args.html:
+        from oostraj_bench.leaderboard import render_html
+
+        write_text_atomic(args.html, render_html(records, problems, figures=Path(args.html).parent))
+        print(f"wrote {args.html}")
     if args.out:
         write_text_atomic(args.out, md)
         print(f"wrote {args.out} ({len(records)} records)")
@@ -225,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("leaderboard", help="render the board from result records")
     s.add_argument("--results", required=True, help="directory of result records")
     s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it (default: stdout)")
+    s.add_argument("--html", help="also write a static HTML page (sortable tables, figures) here")
     s.set_defaults(fn=_cmd_leaderboard)
     return p
 

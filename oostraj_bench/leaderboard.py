@@ -138,3 +138,70 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
     if problems:
         lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
     return "\n".join(lines)
+
+
+_SORT_JS = """
+document.querySelectorAll('table.board').forEach(function (t) {
+  t.querySelectorAll('th').forEach(function (th, col) {
+    th.addEventListener('click', function () {
+      var body = t.tBodies[0], rows = Array.from(body.rows);
+      var asc = th.dataset.order !== 'asc';
+      rows.sort(function (a, b) {
+        var x = parseFloat(a.cells[col].dataset.v), y = parseFloat(b.cells[col].dataset.v);
+        if (isNaN(x) || isNaN(y)) { x = a.cells[col].textContent; y = b.cells[col].textContent; }
+        return (x > y ? 1 : x < y ? -1 : 0) * (asc ? 1 : -1);
+      });
+      rows.forEach(function (r) { body.appendChild(r); });
+      t.querySelectorAll('th').forEach(function (h) { delete h.dataset.order; });
+      th.dataset.order = asc ? 'asc' : 'desc';
+    });
+  });
+});
+"""
+
+
+def render_html(records: list[ResultRecord], problems: list[str] | None = None,
+                figures: str | Path | None = None) -> str:
+    """The board as one static HTML page: a sortable table per task (click a header), the
+    per-horizon error figure of each task (drawn into ``figures``), and any skipped records."""
+    from html import escape
+
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>oostraj-bench leaderboard</title>",
+             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+             "th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}th{cursor:pointer;background:#f4f4f4}"
+             "td.name{text-align:left}tr.ref{color:#666;font-style:italic}.best{font-weight:bold}</style></head><body>",
+             "<h1>oostraj-bench leaderboard</h1>",
+             "<p>Rendered from the result records alone. Lower is better except IoU. SUM, MSE-D and MSE-P are the "
+             "paper's metrics as the released code computes them (mean squared pixel error / 2048). Brackets: 95% "
+             "scene-level bootstrap interval (one seed) or min..max over seeds. Click a header to sort.</p>"]
+    for task, rows in group_rows(records).items():
+        n_test = rows[0].records[0].n_windows.get("test", 0)
+        hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
+        parts.append(f"<h2 id='{escape(task)}'>{escape(task)}</h2><p>Data hash <code>{escape(', '.join(hashes))}</code>, "
+                     f"{n_test} test windows.</p>")
+        best = {}
+        for key, _ in COLUMNS:
+            vals = [row.value(key)[0] for row in rows if not row.reference and np.isfinite(row.value(key)[0])]
+            if vals:
+                best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
+        parts.append("<table class='board'><thead><tr><th>Model</th><th>Seeds</th>"
+                     + "".join(f"<th>{escape(h)}</th>" for _, h in COLUMNS) + "</tr></thead><tbody>")
+        for row in rows:
+            label = f"{row.name} (reference, not a submission)" if row.reference else row.name
+            cells = [f"<td class='name' data-v='{escape(row.name)}'>{escape(label)} <code>{escape(row.model)}</code></td>",
+                     f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
+            for key, _ in COLUMNS:
+                v = row.value(key)
+                digits = 3 if key.startswith("iou") else 2
+                cls = " class='best'" if (not row.reference and key in best and np.isfinite(v[0])
+                                           and round(v[0], digits) == round(best[key], digits)) else ""
+                cells.append(f"<td{cls} data-v='{v[0]:.6g}'>{escape(_fmt(v, digits))}</td>")
+            parts.append(f"<tr{' class=ref' if row.reference else ''}>" + "".join(cells) + "</tr>")
+        parts.append("</tbody></table>")
+        if figures is not None:
+            png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
+            parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(task)}: future error by horizon'></p>")
+    if problems:
+        parts.append("<h2>Skipped records</h2><ul>" + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul>")
+    parts.append(f"<script>{_SORT_JS}</script></body></html>")
+    return "\n".join(parts)

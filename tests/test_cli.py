@@ -205,3 +205,32 @@ def test_concurrent_evaluations_into_one_directory_lose_nothing(home: Path, tiny
         assert p.wait(timeout=300) == 0, p.stderr.read().decode()[-500:]
     recs = [read_record(p) for p in sorted(res.glob("*.json"))]
     assert len(recs) == 4 and not list(res.glob(".*"))
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
+    import subprocess
+
+    res = home / "res"
+    for model in ("baselines.constant:SensorConstant", "baselines.geometric:HomographyCV"):
+        assert evaluate(capsys, tiny_dataset, res, model)[0] == 0
+    page = home / "site" / "index.html"
+    code, out, err = run(capsys, "leaderboard", "--results", str(res), "--html", str(page))
+    assert code == 0, err
+    html = page.read_text()
+    assert html.count("<tr") == 3 and "table class='board'" in html and "synth-urban-static-mini-horizon.png" in html
+    assert (home / "site" / "synth-urban-static-mini-horizon.png").is_file()
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no chromium installed (Debian package 'chromium'); the HTML was checked as text only")
+    dom = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                          "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+                          f"--user-data-dir={home / 'chrome'}", "--dump-dom", page.as_uri()],
+                         capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-1000:]
+    assert "SensorConstant" in dom.stdout and "HomographyCV" in dom.stdout and "<script>" in dom.stdout

@@ -64,6 +64,28 @@ def group_rows(records: list[ResultRecord]) -> dict[str, list[Row]]:
     return out
 
 
+#: Strata shown on the board (all are in the records).
+BOARD_STRATA = ("agent_type", "reason", "n_context")
+
+
+def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]]]:
+    """Header ``kind=label`` columns and, per row, the SUM (first seed) of each stratum."""
+    cols: list[tuple[str, str]] = []
+    for kind in BOARD_STRATA:
+        labels = sorted({lab for row in rows for lab in row.records[0].score.get("strata", {}).get(kind, {})},
+                        key=lambda s: (len(s), s))
+        cols += [(kind, lab) for lab in labels]
+    body = []
+    for row in rows:
+        strata = row.records[0].score.get("strata", {})
+        cells = []
+        for kind, lab in cols:
+            e = strata.get(kind, {}).get(lab, {}).get("sum")
+            cells.append("n/a" if e is None else f"{e['mean']:.2f} ({e['n_windows']})")
+        body.append((row.name, cells))
+    return [f"{k}={v}" for k, v in cols], body
+
+
 def _fmt(v: tuple[float, float, float], digits: int) -> str:
     m, lo, hi = v
     if not np.isfinite(m):
@@ -132,6 +154,12 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
             label = f"{row.name} (reference, not a submission)" if row.reference else row.name
             lines.append(f"| {label} `{row.model}` | {len(row.records)} | " + " | ".join(cells) + " |")
         lines.append("")
+        head, body = strata_table(rows)
+        if head:
+            lines += ["SUM by stratum (windows in brackets):", "",
+                      "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
+            lines += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in body]
+            lines.append("")
         if figures is not None:
             png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
             lines += [f"![{task}: future error by horizon]({png.name})", ""]
@@ -198,6 +226,14 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
                 cells.append(f"<td{cls} data-v='{v[0]:.6g}'>{escape(_fmt(v, digits))}</td>")
             parts.append(f"<tr{' class=ref' if row.reference else ''}>" + "".join(cells) + "</tr>")
         parts.append("</tbody></table>")
+        head, body = strata_table(rows)
+        if head:
+            parts.append("<p>SUM by stratum (windows in brackets):</p><table class='board'><thead><tr><th>Model</th>"
+                         + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
+            for name, cells in body:
+                parts.append(f"<tr><td class='name' data-v='{escape(name)}'>{escape(name)}</td>"
+                             + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
+            parts.append("</tbody></table>")
         if figures is not None:
             png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
             parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(task)}: future error by horizon'></p>")

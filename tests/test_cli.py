@@ -223,7 +223,9 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     code, out, err = run(capsys, "leaderboard", "--results", str(res), "--html", str(page))
     assert code == 0, err
     html = page.read_text()
-    assert html.count("<tr") == 3 and "table class='board'" in html and "synth-urban-static-mini-horizon.png" in html
+    first = html.split("</table>")[0]
+    assert first.count("<tr") == 3 and "table class='board'" in html and "synth-urban-static-mini-horizon.png" in html
+    assert "SUM by stratum" in html and "reason=" in html
     assert (home / "site" / "synth-urban-static-mini-horizon.png").is_file()
     browser = _chromium()
     if browser is None:

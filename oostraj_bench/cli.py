@@ -155,6 +155,16 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scoring_args(s: argparse.ArgumentParser) -> None:
+    """The options shared by the commands that score a task's test windows without a model class."""
+    s.add_argument("--task", required=True)
+    s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    s.add_argument("--results", default="runs/results")
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--n-boot", type=int, default=1000)
+    s.add_argument("--no-progress", action="store_true")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark")
     sub = p.add_subparsers(dest="command", required=True)
@@ -188,12 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_cmd_evaluate)
 
     s = sub.add_parser("oracle", help="score the oracle reference (true camera + tuned RTS smoother), not a submission")
-    s.add_argument("--task", required=True)
-    s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
-    s.add_argument("--results", default="runs/results")
-    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
-    s.add_argument("--n-boot", type=int, default=1000)
-    s.add_argument("--no-progress", action="store_true")
+    _scoring_args(s)
     s.set_defaults(fn=_cmd_oracle)
 
     s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth) for a predictions-file submission")
@@ -205,14 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_cmd_export_inputs)
 
     s = sub.add_parser("score", help="score a predictions file (.npz or .parquet) for a task's test windows")
-    s.add_argument("--task", required=True)
+    _scoring_args(s)
     s.add_argument("--predictions", required=True)
     s.add_argument("--name", help="display name on the board (default: the file's stem)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
-    s.add_argument("--results", default="runs/results")
-    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
-    s.add_argument("--n-boot", type=int, default=1000)
-    s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_score)
 
     s = sub.add_parser("info", help="print a dataset's statistics")

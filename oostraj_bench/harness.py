@@ -144,7 +144,12 @@ def evaluate_oracle(task: TaskData, seed: int = 0, n_boot: int = 1000) -> Result
 
 def _record(task: TaskData, pred, model_spec: str, name: str, config: dict[str, Any], seed: int,
             timing: dict[str, float], n_boot: int, reference: bool) -> ResultRecord:
+    from oostraj_bench.examples import example_payload
+
     result = score(pred, task.test.inputs, task.test.truth, n_boot=n_boot, seed=seed)
+    t = task.test
+    extra = {"image_size": list(t.inputs.image_size),
+             "examples": example_payload(pred.denoised_box, pred.future_box, pred.future_prob, t.inputs, t.truth)}
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(
         task=task.task,
@@ -161,6 +166,7 @@ def _record(task: TaskData, pred, model_spec: str, name: str, config: dict[str, 
         git_commit=git_commit(),
         date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         reference=reference,
+        extra=extra,
     )
 
 

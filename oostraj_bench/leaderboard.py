@@ -65,7 +65,7 @@ def group_rows(records: list[ResultRecord]) -> dict[str, list[Row]]:
 
 
 #: Strata shown on the board (all are in the records).
-BOARD_STRATA = ("agent_type", "reason", "n_context")
+BOARD_STRATA = ("agent_type", "reason", "noise", "n_context")
 
 
 def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]]]:
@@ -117,6 +117,19 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
     return save_figure_atomic(fig, path)
 
 
+def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int = 3) -> Path | None:
+    """The example-trajectory figure of a task: the reference rows and the ``n_models`` best others."""
+    from oostraj_bench.examples import examples_figure
+
+    chosen = [r for r in rows if r.reference] + [r for r in rows if not r.reference][:n_models]
+    chosen = [r for r in chosen if r.records[0].extra.get("examples")]
+    if not chosen:
+        return None
+    size = chosen[0].records[0].extra.get("image_size")
+    return examples_figure(task, [(r.name, r.records[0].extra["examples"]) for r in chosen],
+                           tuple(size) if size else None, Path(figures) / f"{task}-examples.png")
+
+
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
                     figures: str | Path | None = None) -> str:
     """The board as Markdown: a header, one table per task, then any skipped records.
@@ -163,6 +176,9 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
         if figures is not None:
             png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
             lines += [f"![{task}: future error by horizon]({png.name})", ""]
+            ex = examples_png(task, rows, figures)
+            if ex is not None:
+                lines += [f"![{task}: example trajectories]({ex.name})", ""]
     if problems:
         lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
     return "\n".join(lines)
@@ -237,6 +253,12 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
         if figures is not None:
             png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
             parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(task)}: future error by horizon'></p>")
+            ex = examples_png(task, rows, figures)
+            if ex is not None:
+                parts.append("<h3>Example trajectories</h3><p>Green: true boxes (solid observed, dashed future); "
+                             "grey: the sensor track seen through the true camera; blue: denoised; red: predicted."
+                             f"</p><p><img class='examples' src='{escape(ex.name)}' "
+                             f"alt='{escape(task)}: example trajectories'></p>")
     if problems:
         parts.append("<h2>Skipped records</h2><ul>" + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul>")
     parts.append(f"<script>{_SORT_JS}</script></body></html>")

@@ -227,6 +227,14 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     assert first.count("<tr") == 3 and "table class='board'" in html and "synth-urban-static-mini-horizon.png" in html
     assert "SUM by stratum" in html and "reason=" in html
     assert (home / "site" / "synth-urban-static-mini-horizon.png").is_file()
+    # example trajectories: the same fixed windows in every record, drawn for both models
+    recs = [json.loads(p.read_text()) for p in sorted(res.glob("*.json"))]
+    ids = [[e["window_id"] for e in r["extra"]["examples"]] for r in recs]
+    assert len(ids[0]) == 3 and ids[0] == ids[1]
+    ex = recs[0]["extra"]["examples"][0]
+    assert len(ex["true_obs"]) == 30 and len(ex["predicted"]) == 20 and len(ex["sensor_px"]) == 30
+    assert "synth-urban-static-mini-examples.png" in html and "Example trajectories" in html
+    assert (home / "site" / "synth-urban-static-mini-examples.png").stat().st_size > 10_000
     browser = _chromium()
     if browser is None:
         pytest.skip("no chromium installed (Debian package 'chromium'); the HTML was checked as text only")

@@ -47,17 +47,51 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from oostraj_bench.config import load_config_file
     from oostraj_bench.harness import evaluate_and_write, load_task
 
+    if (args.model is None) == (args.checkpoint is None) and args.model is None:
+        raise ConfigError("evaluate: give --model module:Class, or --checkpoint DIR from 'oostraj train'")
+    if args.checkpoint is not None and (args.config or args.seeds):
+        raise ConfigError("evaluate --checkpoint: the checkpoint's own config and seed are used; drop --config/--seeds")
     config = load_config_file(args.config) if args.config else {}
     seeds = _seeds(args.seeds) if args.seeds else [args.seed]
     task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
     sums = []
     for seed in seeds:
         rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=seed,
-                                       name=args.name, n_boot=args.n_boot)
+                                       name=args.name, n_boot=args.n_boot, checkpoint=args.checkpoint)
         sums.append(rec.score["metrics"]["sum"]["mean"])
         print(_summary(rec, path))
     if len(seeds) > 1:
         print(f"over {len(seeds)} seeds: SUM mean {sum(sums) / len(sums):.2f}, min {min(sums):.2f}, max {max(sums):.2f}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from oostraj_bench.config import load_config_file
+    from oostraj_bench.harness import load_task, train
+
+    config = load_config_file(args.config) if args.config else {}
+    task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
+    meta = train(task, args.model, args.out, config=config, seed=args.seed, overwrite=args.overwrite)
+    print(f"wrote {args.out} ({meta.model} on {meta.task}, data {meta.task_hash[:12]}, seed {meta.seed}, "
+          f"fit {meta.timing['fit_wall_s']:.1f} s); score it with: oostraj evaluate --task {meta.task} "
+          f"--checkpoint {args.out}")
+    return 0
+
+
+def _cmd_run_plan(args: argparse.Namespace) -> int:
+    from oostraj_bench.plan import load_plan, run_plan
+
+    data = {}
+    for item in args.data or []:
+        if "=" not in item:
+            raise ConfigError(f"--data {item!r}: expected TASK=DIR")
+        k, v = item.split("=", 1)
+        data[k] = v
+    plan = load_plan(args.plan)
+    n = run_plan(plan, args.results, data, set(args.only.split(",")) if args.only else None,
+                 progress=not args.no_progress, n_boot=args.n_boot,
+                 tasks=set(args.tasks.split(",")) if args.tasks else None, workers=args.workers)
+    print(f"{n} evaluations run; the others already had records in {args.results}")
     return 0
 
 
@@ -119,11 +153,16 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     records, problems = read_records(args.results)
     for p in problems:
         print(f"oostraj: warning: skipped {p}", file=sys.stderr)
-    md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None)
+    plan = None
+    if args.plan:
+        from oostraj_bench.plan import load_plan
+
+        plan = load_plan(args.plan)
+    md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None, plan=plan)
     if args.html:
         from oostraj_bench.leaderboard import render_html
 
-        write_text_atomic(args.html, render_html(records, problems, figures=Path(args.html).parent))
+        write_text_atomic(args.html, render_html(records, problems, figures=Path(args.html).parent, plan=plan))
         print(f"wrote {args.html}")
     if args.out:
         write_text_atomic(args.out, md)
@@ -183,9 +222,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(fn=_cmd_generate)
 
+    s = sub.add_parser("train", help="fit a model on a task's train split (early stopping on val), keep a checkpoint")
+    s.add_argument("model", help="module:Class, e.g. baselines.learned:OOSTraj")
+    s.add_argument("--task", required=True)
+    s.add_argument("--out", required=True, help="checkpoint directory to write")
+    s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
+    s.add_argument("--workers", type=int, default=1, help="generation workers if the data is not cached")
+    s.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_train)
+
+    s = sub.add_parser("run-plan", help="evaluate every model x task x seed of a plan (TOML) lacking a record")
+    s.add_argument("plan", help="a plan file, e.g. baselines/configs/paper_tables.toml")
+    s.add_argument("--results", default="runs/results", help="directory of result records")
+    s.add_argument("--data", action="append", help="TASK=DIR: a dataset directory for a task (default: the cache)")
+    s.add_argument("--only", help="comma-separated model names of the plan")
+    s.add_argument("--tasks", help="comma-separated task ids of the plan (default: all)")
+    s.add_argument("--workers", type=int, default=1, help="generation workers where a task's data is not cached")
+    s.add_argument("--n-boot", type=int, default=1000)
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_run_plan)
+
     s = sub.add_parser("evaluate", help="fit a model on a task, score it on the test split, write a record")
     s.add_argument("--task", required=True)
-    s.add_argument("--model", required=True, help="module:Class, e.g. baselines.geometric:HomographyCV")
+    s.add_argument("--model", help="module:Class, e.g. baselines.geometric:HomographyCV")
+    s.add_argument("--checkpoint", help="a directory from 'oostraj train': load the model instead of fitting it")
     s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--seeds", help="several seeds, e.g. 0,1,2: one record each; the board shows mean and spread")
@@ -231,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--results", required=True, help="directory of result records")
     s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it (default: stdout)")
     s.add_argument("--html", help="also write a static HTML page (sortable tables, figures) here")
+    s.add_argument("--plan", help="a plan file whose tables (e.g. the paper's Tables 1-3) are rendered too")
     s.set_defaults(fn=_cmd_leaderboard)
     return p
 

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from oostraj_bench import __version__
+from oostraj_bench.atomic import atomic_directory
+from oostraj_bench.checkpoint import CheckpointMeta, check_for_task, read_meta, supports_checkpoints, write_meta
 from oostraj_bench.errors import DataError, TaskError
 from oostraj_bench.protocol import instantiate, load_model_class, validate_prediction
 from oostraj_bench.results import ResultRecord, write_record
@@ -94,25 +96,78 @@ def _timed(fn, *args):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
+def fit_model(task: TaskData, model_spec: str, config: dict[str, Any] | None = None, seed: int = 0):
+    """Instantiate ``model_spec`` with ``config`` and fit it on ``task``'s train (and val) windows.
+
+    Returns:
+        (model, timing) with ``fit_wall_s`` and ``fit_cpu_s``.
+    """
+    cls = load_model_class(model_spec)
+    model = instantiate(cls, dict(config or {}), seed, model_spec)
+    val = task.val if len(task.val) else None
+    _, fit_wall, fit_cpu = _timed(model.fit, task.train, val)
+    return model, {"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu}
+
+
+def train(task: TaskData, model_spec: str, out: str | Path, config: dict[str, Any] | None = None, seed: int = 0,
+          overwrite: bool = False) -> CheckpointMeta:
+    """Fit a model and keep it as a checkpoint directory ``out`` (written atomically)."""
+    config = dict(config or {})
+    model, timing = fit_model(task, model_spec, config, seed)
+    supports_checkpoints(model, model_spec)
+    meta = CheckpointMeta(model_spec, config, int(seed), task.task, task.dataset.meta.content_hash, timing)
+    try:
+        with atomic_directory(out, overwrite=overwrite) as tmp:
+            model.save(tmp)
+            write_meta(tmp, meta)
+    except FileExistsError:
+        raise TaskError(f"{out}: already exists (use --overwrite to replace it)") from None
+    return meta
+
+
+def load_checkpoint(task: TaskData, directory: str | Path, model_spec: str | None = None):
+    """The model kept in ``directory``, checked against ``task`` (and ``model_spec`` if given).
+
+    Returns:
+        (model, meta).
+    """
+    meta = read_meta(directory)
+    check_for_task(meta, directory, task.task, task.dataset.meta.content_hash, model_spec)
+    cls = load_model_class(meta.model)
+    model = instantiate(cls, dict(meta.config), meta.seed, meta.model)
+    supports_checkpoints(model, meta.model)
+    model.load(Path(directory))
+    return model, meta
+
+
 def evaluate(
     task: TaskData,
-    model_spec: str,
+    model_spec: str | None,
     config: dict[str, Any] | None = None,
     seed: int = 0,
     name: str | None = None,
     n_boot: int = 1000,
     reference: bool = False,
+    checkpoint: str | Path | None = None,
 ) -> ResultRecord:
-    """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test."""
-    config = dict(config or {})
-    cls = load_model_class(model_spec)
-    model = instantiate(cls, config, seed, model_spec)
-    val = task.val if len(task.val) else None
-    _, fit_wall, fit_cpu = _timed(model.fit, task.train, val)
+    """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test.
+
+    With ``checkpoint``, the model kept there by :func:`train` is loaded instead of fitted (its
+    own config and seed are used; ``model_spec``, if given, must match it).
+    """
+    if checkpoint is not None:
+        model, meta = load_checkpoint(task, checkpoint, model_spec)
+        model_spec, config, seed, timing = meta.model, dict(meta.config), meta.seed, dict(meta.timing)
+        timing["from_checkpoint"] = 1.0
+    else:
+        if model_spec is None:
+            raise TaskError("evaluate: give --model or --checkpoint")
+        config = dict(config or {})
+        model, timing = fit_model(task, model_spec, config, seed)
     inputs = read_only(task.test.inputs)
     raw, pred_wall, pred_cpu = _timed(model.predict, inputs)
     pred = validate_prediction(raw, task.test.inputs, model_spec)
-    timing = {"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu, "predict_wall_s": pred_wall, "predict_cpu_s": pred_cpu}
+    timing.update(predict_wall_s=pred_wall, predict_cpu_s=pred_cpu)
     return _record(task, pred, model_spec, name or model_spec.split(":")[1], config, seed, timing, n_boot, reference)
 
 

@@ -131,7 +131,7 @@ def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int 
 
 
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
-                    figures: str | Path | None = None) -> str:
+                    figures: str | Path | None = None, plan=None) -> str:
     """The board as Markdown: a header, one table per task, then any skipped records.
 
     With ``figures`` (a directory), each task's per-horizon error curves are drawn into
@@ -179,9 +179,45 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
             ex = examples_png(task, rows, figures)
             if ex is not None:
                 lines += [f"![{task}: example trajectories]({ex.name})", ""]
+    if plan is not None and plan.tables:
+        from oostraj_bench.plan import render_tables
+
+        lines += ["## The paper's tables", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
+        lines += render_tables(plan, records)
     if problems:
         lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
     return "\n".join(lines)
+
+
+def _markdown_tables_to_html(lines: list[str]) -> str:
+    """The pipe tables and headings of :func:`oostraj_bench.plan.render_tables` as sortable HTML."""
+    from html import escape
+
+    out, in_table = [], False
+    for line in lines:
+        if line.startswith("### "):
+            out.append(f"<h3>{escape(line[4:])}</h3>")
+        elif line.startswith("|---"):
+            continue
+        elif line.startswith("| "):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not in_table:
+                out.append("<table class='board'><thead><tr>" + "".join(f"<th>{escape(c)}</th>" for c in cells)
+                           + "</tr></thead><tbody>")
+                in_table = True
+            else:
+                out.append("<tr>" + "".join(
+                    f"<td{' class=name' if i == 0 else ''} data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>"
+                    for i, c in enumerate(cells)) + "</tr>")
+        else:
+            if in_table:
+                out.append("</tbody></table>")
+                in_table = False
+            if line:
+                out.append(f"<p>{escape(line)}</p>")
+    if in_table:
+        out.append("</tbody></table>")
+    return "\n".join(out)
 
 
 _SORT_JS = """
@@ -205,7 +241,7 @@ document.querySelectorAll('table.board').forEach(function (t) {
 
 
 def render_html(records: list[ResultRecord], problems: list[str] | None = None,
-                figures: str | Path | None = None) -> str:
+                figures: str | Path | None = None, plan=None) -> str:
     """The board as one static HTML page: a sortable table per task (click a header), the
     per-horizon error figure of each task (drawn into ``figures``), and any skipped records."""
     from html import escape
@@ -259,6 +295,11 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
                              "grey: the sensor track seen through the true camera; blue: denoised; red: predicted."
                              f"</p><p><img class='examples' src='{escape(ex.name)}' "
                              f"alt='{escape(task)}: example trajectories'></p>")
+    if plan is not None and plan.tables:
+        parts.append("<h2>The paper's tables</h2><p>Mean ± standard deviation over seeds.</p>")
+        from oostraj_bench.plan import render_tables
+
+        parts.append(_markdown_tables_to_html(render_tables(plan, records)))
     if problems:
         parts.append("<h2>Skipped records</h2><ul>" + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul>")
     parts.append(f"<script>{_SORT_JS}</script></body></html>")

@@ -42,9 +42,14 @@ class ResultRecord:
 
     def filename(self) -> str:
         """``{task}__{name}__{config digest}__seed{seed}.json`` (safe characters only)."""
-        digest = hashlib.sha256(json.dumps(self.config, sort_keys=True).encode()).hexdigest()[:8]
-        slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{self.task}__{self.name}__{digest}__seed{self.seed}")
-        return slug + ".json"
+        return record_filename(self.task, self.name, self.config, self.seed)
+
+
+def record_filename(task: str, name: str, config: dict[str, Any], seed: int) -> str:
+    """The file name of the record of (task, name, config, seed)."""
+    digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:8]
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{task}__{name}__{digest}__seed{seed}")
+    return slug + ".json"
 
 
 def write_record(directory: str | Path, rec: ResultRecord) -> Path:

@@ -244,3 +244,96 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
                          capture_output=True, text=True, timeout=120)
     assert dom.returncode == 0, dom.stderr[-1000:]
     assert "SensorConstant" in dom.stdout and "HomographyCV" in dom.stdout and "<script>" in dom.stdout
+
+
+SMALL_TOML = 'd_model = 16\nlayers = 1\nheads = 2\nff = 32\ntoken_stride = 5\nepochs = 2\nprogress = false\n'
+
+
+def test_train_then_evaluate_from_checkpoint(home: Path, tiny_dataset: Path, capsys) -> None:
+    cfg = home / "small.toml"
+    cfg.write_text(SMALL_TOML)
+    ck = home / "ck"
+    code, out, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+                         str(tiny_dataset), "--out", str(ck), "--config", str(cfg), "--seed", "1", "--no-progress")
+    assert code == 0, err
+    meta = json.loads((ck / "checkpoint.json").read_text())
+    assert meta["model"] == "baselines.learned:OOSTraj" and meta["seed"] == 1 and len(meta["task_hash"]) == 64
+    assert {p.name for p in ck.iterdir()} == {"checkpoint.json", "model.json", "weights.pt"}
+    res = home / "res"
+    code, out, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+                         "--checkpoint", str(ck), "--results", str(res), "--n-boot", "20", "--no-progress")
+    assert code == 0, err
+    from_ck = read_record(next(res.glob("*.json")))
+    assert from_ck.timing["from_checkpoint"] == 1.0 and from_ck.seed == 1
+    # fitting again with the same config and seed gives the same scores
+    res2 = home / "res2"
+    assert evaluate(capsys, tiny_dataset, res2, "baselines.learned:OOSTraj", "--config", str(cfg), "--seed", "1")[0] == 0
+    fitted = read_record(next(res2.glob("*.json")))
+    assert fitted.score["metrics"]["sum"] == from_ck.score["metrics"]["sum"]
+    # refusals, one line each, nothing written
+    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+                       str(tiny_dataset), "--out", str(ck), "--config", str(cfg), "--no-progress")
+    assert code == 2 and "already exists" in err
+    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+                       "--checkpoint", str(ck), "--model", "baselines.learned:Vanilla", "--results", str(res))
+    assert code == 2 and "checkpoint of model 'baselines.learned:OOSTraj', not 'baselines.learned:Vanilla'" in err
+    other = home / "other"
+    shutil.copytree(ck, other)
+    meta["task_hash"] = "0" * 64
+    (other / "checkpoint.json").write_text(json.dumps(meta))
+    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+                       "--checkpoint", str(other), "--results", str(res))
+    assert code == 2 and "trained on data 000000000000" in err and err.count("\n") == 1
+    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+                       "--checkpoint", str(home / "missing"), "--results", str(res))
+    assert code == 2 and "checkpoint directory not found" in err
+    bad = home / "bad.toml"
+    bad.write_text(SMALL_TOML + "colour = 'red'\n")
+    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+                       str(tiny_dataset), "--out", str(home / "ck2"), "--config", str(bad), "--no-progress")
+    assert code == 2 and "colour" in err and not (home / "ck2").exists()
+    code, _, err = run(capsys, "train", "baselines.geometric:HomographyCV", "--task", "synth-urban-static-mini", "--data",
+                       str(tiny_dataset), "--out", str(home / "ck3"), "--no-progress")
+    assert code == 2 and "cannot be checkpointed" in err and not (home / "ck3").exists()
+    assert len(list(res.glob("*.json"))) == 1
+
+
+def test_run_plan_resumes_and_renders_tables(home: Path, tiny_dataset: Path, capsys) -> None:
+    small = "{ d_model = 16, layers = 1, heads = 2, ff = 32, token_stride = 5, epochs = 1, progress = false"
+    plan = home / "plan.toml"
+    plan.write_text(f'''tasks = ["synth-urban-static-mini"]
+seeds = [0, 1]
+[[model]]
+name = "Vanilla GRU"
+model = "baselines.learned:Vanilla"
+config = {small}, backbone = "gru" }}
+[[model]]
+name = "OOSTraj"
+model = "baselines.learned:OOSTraj"
+config = {small} }}
+[[table]]
+id = "t1"
+title = "Table 1: comparison"
+rows = ["Vanilla GRU", "OOSTraj"]
+''')
+    res = home / "res"
+    data = f"synth-urban-static-mini={tiny_dataset}"
+    code, out, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data, "--n-boot", "20",
+                         "--no-progress")
+    assert code == 0, err
+    assert "4 evaluations run" in out and len(list(res.glob("*.json"))) == 4
+    code, out, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data, "--no-progress")
+    assert code == 0 and "0 evaluations run" in out
+    md = home / "board" / "README.md"
+    code, out, err = run(capsys, "leaderboard", "--results", str(res), "--out", str(md), "--plan", str(plan),
+                         "--html", str(home / "board" / "index.html"))
+    assert code == 0, err
+    text = md.read_text()
+    assert "### Table 1: comparison" in text
+    table = text.split("### Table 1: comparison")[1]
+    row = next(line for line in table.splitlines() if line.startswith("| OOSTraj |"))
+    assert "±" in row and row.rstrip().endswith("| 2 |")
+    assert "<h3>Table 1: comparison</h3>" in (home / "board" / "index.html").read_text()
+    plan.write_text(plan.read_text().replace('rows = ["Vanilla GRU", "OOSTraj"]', 'rows = ["LSTM"]'))
+    code, _, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data)
+    assert code == 2 and "'LSTM' is not a model of the plan" in err

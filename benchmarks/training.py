@@ -1,0 +1,114 @@
+"""Training benchmarks of the OOSTraj model: the default config against the paper-size config.
+
+``paper size`` is the released code's architecture (DESIGN.md): Transformer encoders of 8 layers,
+width 256, 4 heads, feed-forward 1024, attending over all 100 frames (token stride 1).
+
+1. ``throughput``: training windows per second of each config, on the same windows of the
+   paper's shape (100 + 100 frames, 8 context slots), in the same run; the ratio (target >= 5).
+2. ``equal budget`` (``make bench-paper``, about 2 x BUDGET minutes plus the data): both
+   configs trained on ``synth-urban-static-v1`` for the same wall-clock budget, then scored on its
+   test split; the default should reach at least the paper-size test SUM.
+
+Run: ``python benchmarks/training.py [--paper-budget MINUTES]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+PAPER_SIZE = dict(d_model=256, layers=8, heads=4, ff=1024, token_stride=1)
+
+
+def _batch(n: int, t_obs: int = 100, t_pred: int = 100, n_ctx: int = 8, seed: int = 0):
+    from baselines.tensors import Batch
+
+    g = torch.Generator().manual_seed(seed)
+    r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
+    return Batch(r(n, t_obs, 2), torch.zeros(n, dtype=torch.int64), r(n, n_ctx, t_obs, 2), 0.1 * r(n, n_ctx, t_obs, 4),
+                 torch.ones(n, n_ctx, dtype=torch.bool), 0.1 * r(n, t_obs, 4), 0.1 * r(n, t_pred, 4))
+
+
+def train_throughput(config: dict, batch_size: int, steps: int, t_obs: int = 100, t_pred: int = 100) -> float:
+    """Training windows per second (forward, loss, backward, Adam step) of OOSTraj with ``config``."""
+    from baselines.learned import OOSTraj
+    from baselines.nets import Shape
+    from baselines.training import frames, paper_loss
+
+    model = OOSTraj(**config)
+    net = model.build(Shape(t_obs, t_pred, 8, model.token_stride))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    b = _batch(batch_size, t_obs, t_pred)
+    net.train()
+
+    def step() -> None:
+        den, fut = frames(net, b, t_obs, t_pred)
+        loss = paper_loss(den, fut, b)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    step()  # warm-up
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return batch_size * steps / (time.perf_counter() - t0)
+
+
+def bench_throughput() -> dict[str, float]:
+    """Default vs paper-size training throughput in the same run."""
+    default = train_throughput({}, batch_size=64, steps=4)
+    paper = train_throughput(PAPER_SIZE, batch_size=8, steps=2)
+    n_default = _n_params({})
+    n_paper = _n_params(PAPER_SIZE)
+    return {"default_wps": default, "paper_wps": paper, "ratio": default / paper,
+            "default_params": n_default, "paper_params": n_paper}
+
+
+def _n_params(config: dict) -> int:
+    from baselines.learned import OOSTraj
+    from baselines.nets import Shape
+
+    m = OOSTraj(**config)
+    return sum(p.numel() for p in m.build(Shape(100, 100, 8, m.token_stride)).parameters())
+
+
+def bench_equal_budget(minutes: float) -> dict[str, float]:
+    """Both configs trained on synth-urban-static-v1 for ``minutes`` each; test SUM of each."""
+    from baselines.learned import OOSTraj
+    from oostraj_bench.harness import load_task
+    from oostraj_bench.scoring import score
+
+    task = load_task("synth-urban-static-v1", workers=2)
+    out: dict[str, float] = {}
+    for key, cfg in (("default", {}), ("paper", {**PAPER_SIZE, "batch_size": 16})):
+        m = OOSTraj(max_minutes=minutes, **cfg)
+        t0 = time.perf_counter()
+        m.fit(task.train, task.val)
+        out[f"{key}_fit_s"] = time.perf_counter() - t0
+        out[f"{key}_epochs"] = len(m.log.train_loss)
+        out[f"{key}_wps"] = m.log.windows_per_s
+        res = score(m.predict(task.test.inputs), task.test.inputs, task.test.truth, n_boot=200)
+        out[f"{key}_sum"] = res["metrics"]["sum"]["mean"]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--paper-budget", type=float, help="also train both configs on synth-urban-static-v1 for this many minutes")
+    args = ap.parse_args()
+    t = bench_throughput()
+    print(f"training    OOSTraj default {t['default_wps']:.0f} windows/s ({t['default_params'] / 1e6:.2f} M params), "
+          f"paper size {t['paper_wps']:.1f} windows/s ({t['paper_params'] / 1e6:.1f} M params), "
+          f"ratio = {t['ratio']:.1f}  (target >= 5)")
+    if args.paper_budget:
+        e = bench_equal_budget(args.paper_budget)
+        print(f"training    equal budget of {args.paper_budget:g} min on synth-urban-static-v1: "
+              f"default {e['default_epochs']:.0f} epochs, test SUM {e['default_sum']:.2f}; "
+              f"paper size {e['paper_epochs']:.0f} epochs, test SUM {e['paper_sum']:.2f}  (target: default <= paper size)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""Evaluation plans: many (model, config) entries x tasks x seeds, run as one resumable job, and
+the paper-style tables rendered from their records.
+
+A plan is TOML::
+
+    tasks = ["synth-urban-static-v1"]
+    seeds = [0, 1, 2]
+
+    [[model]]
+    name = "OOSTraj"                      # the record's display name
+    model = "baselines.learned:OOSTraj"   # module:Class
+    config = { vpp = "linear" }           # keyword arguments (optional)
+
+    [[table]]
+    id = "table1"
+    title = "Table 1: quantitative comparison"
+    rows = ["OOSTraj"]                    # model names, in order
+
+``oostraj run-plan`` evaluates every entry that has no record yet (so a stopped run resumes);
+``oostraj leaderboard --plan`` adds the tables, each cell the mean +- standard deviation over
+the seeds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oostraj_bench.config import load_config_file
+from oostraj_bench.errors import ConfigError
+from oostraj_bench.results import ResultRecord, read_record, record_filename, write_record
+
+
+@dataclass(frozen=True)
+class PlanModel:
+    """One entry: a display name, ``module:Class`` and its config."""
+
+    name: str
+    model: str
+    config: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PlanTable:
+    """A table of the board: an id, a title, a note, and the model names of its rows."""
+
+    id: str
+    title: str
+    rows: tuple[str, ...]
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The parsed plan."""
+
+    tasks: tuple[str, ...]
+    seeds: tuple[int, ...]
+    models: tuple[PlanModel, ...]
+    tables: tuple[PlanTable, ...]
+
+    def model(self, name: str) -> PlanModel:
+        return next(m for m in self.models if m.name == name)
+
+
+def _keys(d: dict, where: str, allowed: set[str], required: set[str]) -> None:
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (expected {sorted(allowed)})")
+    missing = sorted(required - set(d))
+    if missing:
+        raise ConfigError(f"{where}: missing key {missing[0]!r}")
+
+
+def parse_plan(raw: dict[str, Any], where: str = "plan") -> Plan:
+    """Validate a plan dict; every problem is one :class:`ConfigError` naming the key."""
+    _keys(raw, where, {"tasks", "seeds", "model", "table"}, {"tasks", "model"})
+    tasks = raw["tasks"]
+    if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
+        raise ConfigError(f"{where}: tasks: expected a non-empty list of task ids")
+    seeds = raw.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"{where}: seeds: expected a list of distinct integers")
+    models = []
+    for i, m in enumerate(raw["model"] if isinstance(raw["model"], list) else []):
+        w = f"{where}: model[{i}]"
+        if not isinstance(m, dict):
+            raise ConfigError(f"{w}: expected a table")
+        _keys(m, w, {"name", "model", "config"}, {"name", "model"})
+        if not isinstance(m.get("config", {}), dict):
+            raise ConfigError(f"{w}: config: expected a table")
+        models.append(PlanModel(str(m["name"]), str(m["model"]), dict(m.get("config", {}))))
+    if not models:
+        raise ConfigError(f"{where}: model: expected at least one [[model]] table")
+    names = [m.name for m in models]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{where}: model name {dup[0]!r} appears twice")
+    tables = []
+    for i, t in enumerate(raw.get("table", [])):
+        w = f"{where}: table[{i}]"
+        _keys(t, w, {"id", "title", "rows", "note"}, {"id", "title", "rows"})
+        bad = [r for r in t["rows"] if r not in names]
+        if bad:
+            raise ConfigError(f"{w}: rows: {bad[0]!r} is not a model of the plan")
+        tables.append(PlanTable(str(t["id"]), str(t["title"]), tuple(t["rows"]), str(t.get("note", ""))))
+    return Plan(tuple(tasks), tuple(seeds), tuple(models), tuple(tables))
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read and validate a plan file (TOML or JSON)."""
+    return parse_plan(load_config_file(path), str(path))
+
+
+def _cell(recs: list[ResultRecord], metric: str) -> str:
+    v = np.array([r.score["metrics"][metric]["mean"] for r in recs if metric in r.score["metrics"]])
+    if v.size == 0:
+        return "n/a"
+    return f"{v.mean():.2f} ± {v.std():.2f}" if v.size > 1 else f"{v[0]:.2f}"
+
+
+def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
+    """Markdown lines: each table of the plan, a column group per task, mean ± sd over seeds."""
+    by: dict[tuple[str, str, str], list[ResultRecord]] = {}
+    for r in records:
+        by.setdefault((r.task, r.name, r.model), []).append(r)
+    lines: list[str] = []
+    for t in plan.tables:
+        lines += [f"### {t.title}", ""]
+        if t.note:
+            lines += [t.note, ""]
+        head = "| Model | " + " | ".join(f"{task} SUM | MSE-D | MSE-P | seeds" for task in plan.tasks) + " |"
+        lines += [head, "|---|" + "---|---|---|---|" * len(plan.tasks)]
+        for name in t.rows:
+            m = plan.model(name)
+            cells = []
+            for task in plan.tasks:
+                recs = [r for r in by.get((task, name, m.model), []) if r.config == m.config]
+                cells += [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), str(len(recs))]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None, only: set[str] | None = None,
+             progress: bool = True, n_boot: int = 1000, log=print, tasks: set[str] | None = None,
+             workers: int = 1) -> int:
+    """Evaluate every (task, model, seed) of ``plan`` that has no valid record for the task's data
+    in ``results``; return how many were evaluated. ``data`` maps task ids to dataset directories
+    (default: the cache, generated with ``workers`` where missing); ``only`` and ``tasks``
+    restrict to some model names and tasks."""
+    from oostraj_bench.errors import DataError
+    from oostraj_bench.harness import evaluate, load_task
+
+    data = data or {}
+    unknown = sorted(set(data) - set(plan.tasks))
+    if unknown:
+        raise ConfigError(f"--data {unknown[0]}=...: not a task of the plan {list(plan.tasks)}")
+    if only:
+        bad = sorted(only - {m.name for m in plan.models})
+        if bad:
+            raise ConfigError(f"--only {bad[0]!r}: not a model of the plan")
+    if tasks:
+        bad = sorted(tasks - set(plan.tasks))
+        if bad:
+            raise ConfigError(f"--tasks {bad[0]!r}: not a task of the plan {list(plan.tasks)}")
+    done = 0
+    for task_id in plan.tasks:
+        if tasks and task_id not in tasks:
+            continue
+        task = load_task(task_id, data=data.get(task_id), progress=progress, workers=workers)
+        for m in plan.models:
+            if only and m.name not in only:
+                continue
+            for seed in plan.seeds:
+                path = Path(results) / record_filename(task_id, m.name, m.config, seed)
+                if path.exists():
+                    try:
+                        if read_record(path).task_hash == task.dataset.meta.content_hash:
+                            continue
+                    except DataError:
+                        pass
+                rec = evaluate(task, m.model, m.config, seed=seed, name=m.name, n_boot=n_boot)
+                write_record(results, rec)
+                done += 1
+                met = rec.score["metrics"]
+                log(f"{task_id} {m.name} seed {seed}: SUM {met['sum']['mean']:.2f} MSE-D {met['mse_d']['mean']:.2f} "
+                    f"MSE-P {met['mse_p']['mean']:.2f} (fit {rec.timing.get('fit_wall_s', 0):.0f} s) -> {path}")
+    return done

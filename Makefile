@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 DEMO    := runs/demo
 export OOSTRAJ_HOME ?= $(CURDIR)/runs/cache
 
-.PHONY: demo test bench leaderboard clean
+.PHONY: demo test bench bench-paper leaderboard clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# Generate the mini task, evaluate the baselines, print the board.
+# Generate the mini task, evaluate the baselines, train a small OOSTraj model, print the board.
 demo: $(STAMP)
 	rm -rf $(DEMO)/results
 	$(BIN)/oostraj tasks
@@ -26,7 +26,11 @@ demo: $(STAMP)
 		--model baselines.constant:SensorConstant
 	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
 		--model baselines.calibrated:CalibratedPinhole
-	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md
+	$(BIN)/oostraj train baselines.learned:OOSTraj --task synth-urban-static-mini --data $(DEMO)/data \
+		--out $(DEMO)/oostraj --overwrite --config baselines/configs/oostraj_demo.toml
+	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
+		--checkpoint $(DEMO)/oostraj --name OOSTraj
+	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md --html $(DEMO)/index.html
 	cat $(DEMO)/leaderboard.md
 
 test: $(STAMP)
@@ -34,8 +38,16 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/training.py
 
-# Regenerate the published board: synth-urban-static-v1 with every baseline.
+# The default OOSTraj config against the paper-size one, trained for the same 10 minutes each.
+bench-paper: $(STAMP)
+	$(BIN)/python benchmarks/training.py --paper-budget 10
+
+# Regenerate the published board: synth-urban-static-v1 with every geometric baseline and the
+# oracle, then the paper's Tables 1-3 (18 learned models x 2 tasks x 3 seeds; resumable: models
+# with a record for the current data are skipped, so delete leaderboard/results to redo them).
+PLAN := baselines/configs/paper_tables.toml
 leaderboard: $(STAMP)
 	$(BIN)/oostraj generate synth-urban-static-v1 --workers 2 --out runs/v1 --overwrite
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
@@ -53,7 +65,9 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.kalman:KalmanHomography
 	$(BIN)/oostraj oracle --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
-	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html
+	$(BIN)/oostraj run-plan $(PLAN) --results leaderboard/results --data synth-urban-static-v1=runs/v1 --workers 2
+	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
+		--plan $(PLAN)
 
 clean:
 	rm -rf runs $(VENV)

@@ -10,7 +10,7 @@ A model follows the scikit-learn habit::
 It is named on the command line as ``module:Class``. ``fit`` sees windows with their truth;
 ``predict`` sees only :class:`~oostraj_bench.windows.Inputs`. ``val`` is None where the task's
 validation split has no eligible window. If ``__init__`` accepts a ``seed``
-keyword the harness passes the run's seed.
+keyword (by name, or through ``**kwargs``) the harness passes the run's seed.
 """
 
 from __future__ import annotations
@@ -77,7 +77,8 @@ def instantiate(cls: type, config: dict[str, Any], seed: int, spec: str) -> Any:
         params = inspect.signature(cls).parameters
     except (TypeError, ValueError):
         params = {}
-    if "seed" in params and "seed" not in kwargs:
+    takes_seed = "seed" in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    if takes_seed and "seed" not in kwargs:
         kwargs["seed"] = seed
     try:
         return cls(**kwargs)

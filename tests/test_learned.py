@@ -93,6 +93,14 @@ def test_same_seed_same_predictions_other_seed_differs(windows) -> None:
     assert not np.array_equal(pa, pc)
 
 
+@pytest.mark.parametrize("cls", [Vanilla, TwoStage, ViTag, OOSTraj])
+def test_the_harness_seed_reaches_every_learned_model(cls) -> None:
+    from oostraj_bench.protocol import instantiate
+
+    assert instantiate(cls, {}, 5, cls.__name__).seed == 5
+    assert instantiate(cls, {"seed": 2}, 5, cls.__name__).seed == 2
+
+
 def test_checkpoint_round_trip_and_refusals(windows, tmp_path: Path) -> None:
     train, test = windows
     m = OOSTraj(**SMALL)

@@ -95,6 +95,46 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_import(args: argparse.Namespace) -> int:
+    from oostraj_bench.config import load_config_file
+
+    pkl_kind = args.kind or "vifi"
+    base = pkl_kind if args.source == "oostraj-pkl" else args.source
+    if args.config:
+        config = load_config_file(args.config)
+        if args.protocol:
+            config.setdefault("protocol", {})["name"] = args.protocol
+    else:
+        from oostraj_bench.tasks import default_registry, read_task_config
+
+        config = read_task_config(default_registry().get(f"{base}-{args.protocol or 'paper'}"))
+    if args.source == "vifi":
+        from oostraj_bench.datasets.vifi import import_vifi as fn
+    elif args.source == "jrdb":
+        from oostraj_bench.datasets.jrdb import import_jrdb as fn
+    else:
+        from functools import partial
+
+        from oostraj_bench.datasets.oostraj_pkl import import_oostraj_pkl
+
+        fn = partial(import_oostraj_pkl, kind=pkl_kind)
+    try:
+        digest = fn(args.root, args.out, config, overwrite=args.overwrite, progress=not args.no_progress)
+    except FileExistsError:
+        raise ConfigError(f"{args.out}: already exists (use --overwrite to replace it)") from None
+    print(f"wrote {args.out} (task {config['task']['name']}, content hash {digest[:12]}); evaluate with "
+          f"--task {config['task']['name']} --data {args.out}")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl
+
+    n = export_oostraj_pkl(args.dataset, args.out, seed=args.seed)
+    print(f"wrote {args.out} ({n} windows of 200 frames, 3 subjects each, in the released code's vifi_data.pkl layout)")
+    return 0
+
+
 def _summary(rec, path: Path) -> str:
     """One line for a written record: its headline figures and where it went."""
     m = rec.score["metrics"]
@@ -233,6 +273,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overwrite", action="store_true", help="replace an existing checkpoint at --out")
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_train)
+
+    s = sub.add_parser("import", help="import a real dataset (Vi-Fi, JRDB raw files, or the paper's pickles)")
+    s.add_argument("source", choices=("vifi", "jrdb", "oostraj-pkl"))
+    s.add_argument("root", help="the data root (Vi-Fi: sequence folders; JRDB: the folder with labels/), or the .pkl")
+    s.add_argument("--out", required=True, help="dataset directory to write")
+    s.add_argument("--protocol", choices=("paper", "clean"), help="split protocol (default: the config's, 'paper')")
+    s.add_argument("--config", help="an import config TOML (default: the task's, e.g. vifi-paper)")
+    s.add_argument("--kind", choices=("vifi", "jrdb"), help="oostraj-pkl: which pickle (vifi_data.pkl or jrdb.pkl)")
+    s.add_argument("--overwrite", action="store_true")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(fn=_cmd_import)
+
+    s = sub.add_parser("export", help="write a dataset in another layout")
+    s.add_argument("format", choices=("oostraj-pkl",), help="oostraj-pkl: the released code's vifi_data.pkl layout")
+    s.add_argument("dataset", help="a dataset directory")
+    s.add_argument("--out", required=True, help="the .pkl file to write")
+    s.add_argument("--seed", type=int, default=0, help="the choice of 3 subjects per window")
+    s.set_defaults(fn=_cmd_export)
 
     s = sub.add_parser("run-plan", help="evaluate every model x task x seed of a plan (TOML) lacking a record")
     s.add_argument("plan", help="a plan file, e.g. baselines/configs/paper_tables.toml")

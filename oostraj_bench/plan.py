@@ -123,7 +123,7 @@ def _cell(recs: list[ResultRecord], metric: str) -> str:
 
 
 def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
-    """Markdown lines: each table of the plan, a column group per task, mean ± sd over seeds."""
+    """Markdown lines: each table of the plan, one block per task, mean ± sd over seeds."""
     by: dict[tuple[str, str, str], list[ResultRecord]] = {}
     for r in records:
         by.setdefault((r.task, r.name, r.model), []).append(r)
@@ -132,16 +132,14 @@ def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
         lines += [f"### {t.title}", ""]
         if t.note:
             lines += [t.note, ""]
-        head = "| Model | " + " | ".join(f"{task} SUM | MSE-D | MSE-P | seeds" for task in plan.tasks) + " |"
-        lines += [head, "|---|" + "---|---|---|---|" * len(plan.tasks)]
-        for name in t.rows:
-            m = plan.model(name)
-            cells = []
-            for task in plan.tasks:
+        for task in plan.tasks:
+            lines += [f"{task}:", "", "| Model | SUM | MSE-D | MSE-P | ADE-P px | seeds |", "|---|---|---|---|---|---|"]
+            for name in t.rows:
+                m = plan.model(name)
                 recs = [r for r in by.get((task, name, m.model), []) if r.config == m.config]
-                cells += [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), str(len(recs))]
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
-        lines.append("")
+                cells = [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), _cell(recs, "ade_p"), str(len(recs))]
+                lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            lines.append("")
     return lines
 
 

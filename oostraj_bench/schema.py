@@ -147,11 +147,13 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
 def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
     """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order.
 
-    Optional tracks columns (:data:`OPTIONAL_TRACKS`) present in ``columns`` follow the schema's.
+    Optional tracks columns (:data:`OPTIONAL_TRACKS`, then any ``imu_*`` as float32, sorted)
+    present in ``columns`` follow the schema's.
     """
     schema = TABLE_SCHEMAS[kind]
     if kind == "tracks":
-        schema = pa.schema(list(schema) + [(c, t) for c, t in OPTIONAL_TRACKS.items() if c in columns])
+        schema = pa.schema(list(schema) + [(c, t) for c, t in OPTIONAL_TRACKS.items() if c in columns]
+                           + [(c, pa.float32()) for c in sorted(columns) if c.startswith("imu_")])
     missing = [n for n in schema.names if n not in columns]
     if missing:
         raise DataError(f"{kind}: missing column {missing[0]!r}")

@@ -30,7 +30,9 @@ class TaskSpec:
 
     ``config`` is ``package/relative/path.toml`` inside an installed package (or an absolute
     path); ``producer`` is the ``module:function`` that writes the dataset, called as
-    ``producer(config: dict, out: Path, workers: int, progress: bool) -> str`` (content hash).
+    ``producer(config: dict, out: Path, workers: int, progress: bool) -> str`` (content hash);
+    an empty ``producer`` marks a real-data task, whose data the user imports (``oostraj import``)
+    and passes with ``--data``.
     """
 
     id: str
@@ -68,6 +70,14 @@ _BUILTIN = (
     TaskSpec("synth-urban-masked-mini",
              "a small synth-urban-masked for the demo and the tests (seconds to generate)",
              "generators/configs/synth-urban-masked-mini.toml"),
+    TaskSpec("vifi-paper", "Vi-Fi (real, user-supplied: oostraj import vifi), the released code's split, made deterministic",
+             "oostraj_bench/datasets/configs/vifi-paper.toml", producer=""),
+    TaskSpec("vifi-clean", "Vi-Fi (real, user-supplied: oostraj import vifi --protocol clean), split by sequence",
+             "oostraj_bench/datasets/configs/vifi-clean.toml", producer=""),
+    TaskSpec("jrdb-paper", "JRDB (real, user-supplied: oostraj import jrdb), the released code's split, made deterministic",
+             "oostraj_bench/datasets/configs/jrdb-paper.toml", producer=""),
+    TaskSpec("jrdb-clean", "JRDB (real, user-supplied: oostraj import jrdb --protocol clean), split by sequence",
+             "oostraj_bench/datasets/configs/jrdb-clean.toml", producer=""),
 )
 
 
@@ -145,6 +155,10 @@ def cached_dataset(task_id: str, workers: int = 1, progress: bool = True, regist
     """The task's dataset from the cache, generating it on first use."""
     reg = registry or default_registry()
     spec = reg.get(task_id)
+    if not spec.producer:
+        kind = task_id.split("-")[0]
+        raise TaskError(f"task {task_id!r} uses real data that cannot be generated: import it with 'oostraj import "
+                        f"{kind} ROOT --out DIR --protocol {task_id.split('-', 1)[1]}' and pass --data DIR")
     config = read_task_config(spec)
     path = cache_path(task_id, config)
     if not (path / "dataset.json").is_file():

@@ -1,0 +1,144 @@
+"""The common end of every importer: scenes of agent tracks to a dataset in the schema.
+
+Importers produce :class:`SceneData` (frame times and per-agent arrays over those frames);
+:func:`build_dataset` turns them into the ``agents``/``tracks`` tables and ``dataset.json``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from oostraj_bench import __version__
+from oostraj_bench.errors import DataError
+from oostraj_bench.schema import DatasetMeta, table_from_columns
+from oostraj_bench.storage import Dataset
+
+
+@dataclass
+class AgentTrack:
+    """One agent of a scene over the frames where it exists (n of them).
+
+    Attributes:
+        agent_id: unique within the scene.
+        type: ``pedestrian``, ``vehicle`` or ``cyclist``.
+        frames: (n,) frame indices into the scene's frames, increasing.
+        sensor: (n, 2) sensor position, linearly resampled to the frames, metres.
+        sensor_nearest: (n, 2) the same, nearest-sample resampled.
+        box: (n, 4) ``[x_min, y_min, w, h]`` pixels, NaN where unlabelled.
+        visible: (n,) bool, what the camera saw.
+        occlusion: (n,) occluded fraction in [0, 1], NaN where unknown.
+        dims: (length, width, height) metres, NaN where unknown.
+        world: (n, 2) true position where known, else None (NaN).
+        imu: optional ``imu_*`` columns, each (n,).
+    """
+
+    agent_id: str
+    type: str
+    frames: np.ndarray
+    sensor: np.ndarray
+    sensor_nearest: np.ndarray
+    box: np.ndarray
+    visible: np.ndarray
+    occlusion: np.ndarray
+    dims: tuple[float, float, float] = (np.nan, np.nan, np.nan)
+    world: np.ndarray | None = None
+    imu: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class SceneData:
+    """A scene: its frame times (F,) in seconds from the scene's first frame, and its agents."""
+
+    scene_id: str
+    t: np.ndarray
+    agents: list[AgentTrack]
+
+
+def resample_linear(t_src: np.ndarray, v_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
+    """(M, C) values at ``t_dst`` (M,) by linear interpolation of (K, C) samples at ``t_src`` (K,)."""
+    return np.stack([np.interp(t_dst, t_src, v_src[:, c]) for c in range(v_src.shape[1])], axis=1)
+
+
+def resample_nearest(t_src: np.ndarray, v_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
+    """(M, C) values of the nearest sample in time (ties to the earlier one)."""
+    i = np.clip(np.searchsorted(t_src, t_dst), 1, len(t_src) - 1)
+    left = (t_dst - t_src[i - 1]) <= (t_src[i] - t_dst)
+    return v_src[np.where(left, i - 1, i)]
+
+
+def build_dataset(scenes: list[SceneData], *, name: str, source: str, source_version: str, hz: float,
+                  splits: dict[str, list[str]], config: dict[str, Any], noise: dict[str, Any],
+                  image_size: tuple[int, int], extra: dict[str, Any] | None = None) -> Dataset:
+    """Tables and metadata of ``scenes`` (camera unknown: no ``cameras.parquet``)."""
+    agents: dict[str, list] = {k: [] for k in ("scene_id", "agent_id", "type", "length", "width", "height")}
+    cols: dict[str, list] = {}
+    imu_names = sorted({k for sc in scenes for a in sc.agents for k in a.imu})
+    for sc in scenes:
+        for a in sc.agents:
+            n = len(a.frames)
+            if n == 0:
+                continue
+            agents["scene_id"].append(sc.scene_id)
+            agents["agent_id"].append(a.agent_id)
+            agents["type"].append(a.type)
+            for k, v in zip(("length", "width", "height"), a.dims):
+                agents[k].append(float(v))
+            world = a.world if a.world is not None else np.full((n, 2), np.nan)
+            part = {
+                "scene_id": np.full(n, sc.scene_id, dtype=object), "agent_id": np.full(n, a.agent_id, dtype=object),
+                "frame": a.frames.astype(np.int32), "t": sc.t[a.frames].astype(np.float64),
+                "world_x": world[:, 0], "world_y": world[:, 1], "heading": np.full(n, np.nan),
+                "sensor_x": a.sensor[:, 0], "sensor_y": a.sensor[:, 1],
+                "sensor_nearest_x": a.sensor_nearest[:, 0], "sensor_nearest_y": a.sensor_nearest[:, 1],
+                "box_x": a.box[:, 0], "box_y": a.box[:, 1], "box_w": a.box[:, 2], "box_h": a.box[:, 3],
+                "visible": a.visible.astype(bool), "in_image": np.isfinite(a.box).all(axis=1),
+                "occlusion": a.occlusion.astype(np.float32),
+            }
+            for k in imu_names:
+                part[k] = a.imu.get(k, np.full(n, np.nan)).astype(np.float32)
+            for k, v in part.items():
+                cols.setdefault(k, []).append(v)
+    if not agents["agent_id"]:
+        raise DataError(f"{name}: no agent tracks to write")
+    tracks = table_from_columns("tracks", {k: np.concatenate(v) for k, v in cols.items()})
+    meta = DatasetMeta(name=name, source=source, source_version=source_version, hz=float(hz), splits=splits,
+                       config=config, noise=noise, camera_mode="unknown", created_with=__version__,
+                       extra={"image_size": [int(image_size[0]), int(image_size[1])], **(extra or {})})
+    meta.validate()
+    return Dataset(meta=meta, agents=table_from_columns("agents", {k: np.asarray(v) for k, v in agents.items()}),
+                   tracks=tracks, cameras=None)
+
+
+def finish_scenes(scenes: list[SceneData], cfg) -> tuple[list[SceneData], dict[str, list[str]]]:
+    """The import config's optional synthetic GPS noise, then its split protocol.
+
+    With ``[noise.gps]``, each agent's sensor track (e.g. JRDB's box centres) gets the
+    generator's GPS noise on top, seeded by (task seed, scene, agent).
+    """
+    from oostraj_bench.datasets.splits import apply_protocol
+
+    if cfg.noise.get("gps"):
+        scenes = [add_gps_noise(sc, cfg.noise["gps"], cfg.task.seed, k) for k, sc in enumerate(scenes)]
+    length = cfg.windows.t_obs + cfg.windows.t_pred
+    return apply_protocol(scenes, cfg.protocol.name, length=length, stride=cfg.windows.stride,
+                          test_fraction=cfg.protocol.test_fraction, fractions=tuple(cfg.protocol.split_fractions),
+                          seed=cfg.task.seed)
+
+
+def add_gps_noise(scene: SceneData, gps: dict[str, Any], seed: int, scene_index: int) -> SceneData:
+    """``scene`` with GPS noise (:func:`oostraj_bench.noise.simulate_gps`) added to every sensor track."""
+    from oostraj_bench.config import from_dict
+    from oostraj_bench.noise import GpsNoiseConfig, simulate_gps
+
+    conf = from_dict(GpsNoiseConfig, gps, "noise.gps")
+    agents = []
+    for j, a in enumerate(scene.agents):
+        rng = np.random.default_rng([seed, scene_index, j])
+        t = scene.t[a.frames]
+        lin, near = simulate_gps(t, a.sensor, conf, rng)
+        agents.append(AgentTrack(a.agent_id, a.type, a.frames, lin, near, a.box, a.visible, a.occlusion, a.dims,
+                                 a.world if a.world is not None else a.sensor.copy(), a.imu))
+    return SceneData(scene.scene_id, scene.t, agents)

@@ -1,0 +1,79 @@
+"""Import configs of the real-data tasks (TOML), validated at the edge.
+
+Tables: ``[task]`` (name, seed, description), ``[protocol]`` (the split protocol of
+:mod:`.splits`), ``[source]`` (the frame rate and what the source needs: Vi-Fi's time zone),
+``[noise]`` (optional synthetic GPS noise on top of the sensor track, the generator's
+:class:`~oostraj_bench.noise.GpsNoiseConfig`; JRDB has no real GPS), and ``[windows]`` (a
+:class:`~oostraj_bench.windows.WindowSpec`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from oostraj_bench.config import from_dict, require, to_dict
+from oostraj_bench.errors import ConfigError
+from oostraj_bench.windows import WindowSpec
+
+
+@dataclass(frozen=True)
+class TaskTable:
+    name: str
+    seed: int = 2024
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class ProtocolTable:
+    name: str = "paper"
+    test_fraction: float = 0.8
+    split_fractions: tuple[float, float, float] = (0.6, 0.1, 0.3)
+
+    def __post_init__(self) -> None:
+        require(self.name in ("paper", "clean"), "protocol.name", "'paper' or 'clean'", self.name)
+
+
+@dataclass(frozen=True)
+class SourceTable:
+    kind: str
+    hz: float = 10.0
+    timezone: str = "America/New_York"
+
+    def __post_init__(self) -> None:
+        require(self.kind in ("vifi", "jrdb"), "source.kind", "'vifi' or 'jrdb'", self.kind)
+        require(self.hz > 0, "source.hz", "a rate > 0", self.hz)
+
+
+@dataclass(frozen=True)
+class ImportConfig:
+    task: TaskTable
+    protocol: ProtocolTable
+    source: SourceTable
+    windows: WindowSpec
+    noise: dict[str, Any]
+
+
+def parse_import_config(raw: dict[str, Any], kind: str, where: str = "config") -> ImportConfig:
+    """Validate an import config for source ``kind``; every problem names its key."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: expected a table")
+    unknown = sorted(set(raw) - {"task", "protocol", "source", "windows", "noise"})
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}: unknown table (expected task, protocol, source, windows, noise)")
+    if "task" not in raw:
+        raise ConfigError(f"{where}: missing table [task]")
+    src = from_dict(SourceTable, raw.get("source", {"kind": kind}), f"{where}.source")
+    if src.kind != kind:
+        raise ConfigError(f"{where}.source.kind: this is a {src.kind!r} config, not {kind!r}")
+    noise = raw.get("noise", {})
+    if noise:
+        from oostraj_bench.noise import GpsNoiseConfig
+
+        bad = sorted(set(noise) - {"gps"})
+        if bad:
+            raise ConfigError(f"{where}.noise.{bad[0]}: unknown table (expected gps)")
+        noise = {"gps": to_dict(from_dict(GpsNoiseConfig, noise.get("gps", {}), f"{where}.noise.gps"))}
+    return ImportConfig(from_dict(TaskTable, raw["task"], f"{where}.task"),
+                        from_dict(ProtocolTable, raw.get("protocol", {}), f"{where}.protocol"), src,
+                        from_dict(WindowSpec, raw.get("windows", {}), f"{where}.windows"), noise)

@@ -1,0 +1,192 @@
+"""JRDB (JackRabbot dataset) label files into the common schema.
+
+Under the data root:
+
+- ``labels/labels_3d/<seq>.json``: ``{"labels": {"000123.pcd": [{"label_id": "pedestrian:12",
+  "box": {"cx", "cy", "cz", "l", "w", "h", "rot_z"}, "attributes": {...}}]}}``: 3D boxes in the
+  robot's frame (metres). Their centres ``(cx, cy)`` are the **sensor track**, as in the paper
+  (JRDB has no GPS; an import config's ``[noise.gps]`` adds the generator's GPS noise on top).
+- ``labels/labels_2d_stitched/<seq>.json``: ``{"labels": {"000123.jpg": [{"label_id": ...,
+  "box": [x, y, w, h], "attributes": {"occlusion": "Fully_visible", "truncated": "false"}}]}}``
+  on the 3760x480 stitched image: the **visual track**. ``occlusion`` is one of
+  Fully_visible, Mostly_visible, Severely_occluded, Fully_occluded, stored as the fractions
+  0, 0.25, 0.75, 1; a box is ``visible`` when it is at most mostly visible.
+- ``timestamps/<seq>/frames_pc.json`` or ``frames_img.json`` (optional): ``{"data":
+  [{"frame_id": 123, "timestamp": ...}]}``, the frame times; without them frames are ``1 / hz``
+  apart.
+
+The stitched image is a cylindrical panorama, not a pinhole image: the camera is ``unknown``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from oostraj_bench.datasets.assemble import AgentTrack, SceneData
+from oostraj_bench.errors import DataError
+
+STITCHED_SIZE = (3760, 480)
+OCCLUSION = {"Fully_visible": 0.0, "Mostly_visible": 0.25, "Severely_occluded": 0.75, "Fully_occluded": 1.0}
+TYPES = {"pedestrian": "pedestrian"}
+
+
+def _load(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{path}: file not found") from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: unreadable ({exc})") from None
+
+
+def _labels(path: Path) -> dict[int, list]:
+    raw = _load(path)
+    labels = raw.get("labels") if isinstance(raw, dict) else None
+    if not isinstance(labels, dict):
+        raise DataError(f"{path}: labels: expected an object of frames")
+    out = {}
+    for key, objs in labels.items():
+        try:
+            frame = int(Path(key).stem)
+        except ValueError:
+            raise DataError(f"{path}: labels.{key}: expected a frame file name like '000123.pcd'") from None
+        if not isinstance(objs, list):
+            raise DataError(f"{path}: labels.{key}: expected a list of boxes")
+        out[frame] = objs
+    return out
+
+
+def _num(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise DataError(f"{where}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _label_id(obj: Any, where: str) -> str:
+    lid = obj.get("label_id") if isinstance(obj, dict) else None
+    if not isinstance(lid, str) or ":" not in lid:
+        raise DataError(f"{where}.label_id: expected an id like 'pedestrian:12', got {lid!r}")
+    kind = lid.split(":", 1)[0]
+    if kind not in TYPES:
+        raise DataError(f"{where}.label_id: unknown kind {kind!r} in {lid!r} (expected {', '.join(TYPES)})")
+    return lid
+
+
+def frame_times(root: Path, seq: str, n_frames: int, hz: float) -> np.ndarray:
+    """(F,) seconds from the first frame: the timestamps file's where present, else frame / hz."""
+    for name in ("frames_pc.json", "frames_img.json"):
+        p = root / "timestamps" / seq / name
+        if not p.is_file():
+            continue
+        raw = _load(p)
+        data = raw.get("data") if isinstance(raw, dict) else None
+        if not isinstance(data, list):
+            raise DataError(f"{p}: data: expected a list of frames")
+        t = np.full(n_frames, np.nan)
+        for i, d in enumerate(data):
+            w = f"{p}: data[{i}]"
+            if not isinstance(d, dict):
+                raise DataError(f"{w}: expected an object")
+            fid = int(_num(d.get("frame_id"), f"{w}.frame_id"))
+            if 0 <= fid < n_frames:
+                t[fid] = _num(d.get("timestamp"), f"{w}.timestamp")
+        if np.isnan(t).any():
+            raise DataError(f"{p}: no timestamp for frame {int(np.flatnonzero(np.isnan(t))[0])}")
+        if (np.diff(t) <= 0).any():
+            raise DataError(f"{p}: timestamps do not increase (frame {int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1})")
+        return t - t[0]
+    return np.arange(n_frames) / hz
+
+
+def read_sequence(root: Path, seq: str, hz: float) -> SceneData:
+    """One JRDB sequence as a scene."""
+    p3 = root / "labels" / "labels_3d" / f"{seq}.json"
+    p2 = root / "labels" / "labels_2d_stitched" / f"{seq}.json"
+    l3, l2 = _labels(p3), _labels(p2)
+    if not l3:
+        raise DataError(f"{p3}: labels: no frames")
+    n_frames = max(max(l3), max(l2, default=0)) + 1
+    sensor: dict[str, dict[int, tuple[float, float]]] = {}
+    dims: dict[str, list[tuple[float, float, float]]] = {}
+    for f, objs in l3.items():
+        for j, o in enumerate(objs):
+            w = f"{p3}: labels[{f:06d}][{j}]"
+            lid = _label_id(o, w)
+            box = o.get("box")
+            if not isinstance(box, dict):
+                raise DataError(f"{w}.box: expected {{cx, cy, cz, l, w, h, rot_z}}")
+            sensor.setdefault(lid, {})[f] = (_num(box.get("cx"), f"{w}.box.cx"), _num(box.get("cy"), f"{w}.box.cy"))
+            dims.setdefault(lid, []).append(tuple(_num(box.get(k), f"{w}.box.{k}") for k in ("l", "w", "h")))
+    boxes: dict[str, dict[int, tuple[np.ndarray, float]]] = {}
+    for f, objs in l2.items():
+        for j, o in enumerate(objs):
+            w = f"{p2}: labels[{f:06d}][{j}]"
+            lid = _label_id(o, w)
+            b = o.get("box")
+            if not (isinstance(b, list) and len(b) == 4):
+                raise DataError(f"{w}.box: expected [x, y, w, h], got {b!r}")
+            bb = np.array([_num(v, f"{w}.box[{k}]") for k, v in enumerate(b)])
+            if bb[2] <= 0 or bb[3] <= 0:
+                raise DataError(f"{w}.box: expected a positive width and height, got {b!r}")
+            occ_name = (o.get("attributes") or {}).get("occlusion")
+            if occ_name is None:
+                occ = np.nan
+            elif occ_name in OCCLUSION:
+                occ = OCCLUSION[occ_name]
+            else:
+                raise DataError(f"{w}.attributes.occlusion: unknown value {occ_name!r} (expected one of {', '.join(OCCLUSION)})")
+            boxes.setdefault(lid, {})[f] = (bb, occ)
+    t = frame_times(root, seq, n_frames, hz)
+    agents = []
+    for lid in sorted(sensor):
+        fr = np.array(sorted(sensor[lid]))
+        xy = np.array([sensor[lid][f] for f in fr])
+        box = np.full((len(fr), 4), np.nan)
+        occ = np.full(len(fr), np.nan)
+        for k, f in enumerate(fr):
+            if f in boxes.get(lid, {}):
+                box[k], occ[k] = boxes[lid][f]
+        visible = np.isfinite(box).all(axis=1) & ~(np.nan_to_num(occ, nan=0.0) > 0.5)
+        agents.append(AgentTrack(lid, TYPES[lid.split(":", 1)[0]], fr, xy, xy.copy(), box, visible, occ,
+                                 tuple(np.median(np.array(dims[lid]), axis=0)), world=xy.copy()))
+    return SceneData(seq, t, agents)
+
+
+def import_jrdb(root: str | Path, out: str | Path, config: dict[str, Any], overwrite: bool = False,
+                progress: bool = True) -> str:
+    """Import every JRDB sequence of ``root/labels`` into a dataset at ``out``; return its hash."""
+    from oostraj_bench.datasets.assemble import build_dataset, finish_scenes
+    from oostraj_bench.datasets.import_config import parse_import_config
+    from oostraj_bench.progress import progress_bar
+    from oostraj_bench.storage import write_dataset
+
+    cfg = parse_import_config(config, "jrdb")
+    root = Path(root)
+    d3, d2 = root / "labels" / "labels_3d", root / "labels" / "labels_2d_stitched"
+    for d in (d3, d2):
+        if not d.is_dir():
+            raise DataError(f"{d}: folder not found")
+    seqs = sorted(p.stem for p in d3.glob("*.json"))
+    if not seqs:
+        raise DataError(f"{d3}: no sequence label files (*.json)")
+    for s in seqs:
+        if not (d2 / f"{s}.json").is_file():
+            raise DataError(f"{d2 / (s + '.json')}: file not found (the 2D labels of sequence {s})")
+    scenes = []
+    bar = progress_bar(len(seqs), "import jrdb", unit="seq", enabled=progress)
+    for s in seqs:
+        scenes.append(read_sequence(root, s, cfg.source.hz))
+        bar.update(1)
+    bar.close()
+    scenes, splits = finish_scenes(scenes, cfg)
+    ds = build_dataset(scenes, name=cfg.task.name, source="jrdb", source_version="labels", hz=cfg.source.hz,
+                       splits=splits, config=config, noise=cfg.noise, image_size=STITCHED_SIZE,
+                       extra={"sequences": seqs, "sensor": "3D box centres (robot frame)" +
+                              (" + synthetic GPS noise" if cfg.noise else "")})
+    return write_dataset(out, ds, overwrite=overwrite)

@@ -1,0 +1,279 @@
+"""Vi-Fi (Liu et al., IPSN 2022) raw sequences into the common schema.
+
+A sequence folder (e.g. ``20211004_142306/``) holds:
+
+- ``GND/vott-json-export/*.json``: the VoTT export of the camera's labels. ``assets`` maps an
+  asset id to ``{"asset": {"name": "2021-10-04%2014_31_27.338290.png", "size": {...}},
+  "regions": [{"tags": ["Subject1"], "boundingBox": {"height", "width", "left", "top"}}]}``.
+  The asset name is the frame's local time (the ``:`` of the time written as ``_`` or ``:``,
+  the space URL-encoded or not); it is read in the dataset's own time zone (America/New_York),
+  never the machine's.
+- ``IMU/*.csv``: one file per phone, named with its subject (``A_Subject1_Phone_....csv``); rows
+  ``<epoch ms>,<TAG>,<values>`` with tags ACCEL, GYRO, MAG, GRAV, LINEAR (3 values), Quaternion
+  (4), GPS (latitude, longitude, ...), STEPCOUNT and STEPDET (ignored).
+
+Each subject gets **its own** GPS and IMU streams, resampled to the camera's frame times (GPS
+linearly and by nearest sample, IMU by nearest sample) over the frames its GPS covers; GPS is
+converted to local ENU metres about the sequence's mean fix (pymap3d). A subject's box is its
+region in that frame (``[left, top, width, height]``); ``Others`` (passers-by without a phone)
+have no sensor track and are not imported. The ZED camera's intrinsics are recorded in
+``dataset.json`` ``extra.camera_intrinsics``; its pose is unknown.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+import urllib.parse
+from pathlib import Path
+from typing import Any
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+import numpy as np
+
+from oostraj_bench.datasets.assemble import AgentTrack, SceneData, resample_linear, resample_nearest
+from oostraj_bench.errors import DataError
+
+#: The ZED camera of Vi-Fi (1280x720).
+VIFI_INTRINSICS = {"fx": 528.365, "fy": 527.925, "cx": 638.925, "cy": 359.28, "width": 1280, "height": 720}
+
+#: IMU tags and their value counts; GPS needs at least latitude and longitude.
+IMU_TAGS = {"ACCEL": 3, "GYRO": 3, "MAG": 3, "GRAV": 3, "LINEAR": 3, "Quaternion": 4}
+IGNORED_TAGS = ("STEPCOUNT", "STEPDET")
+OTHERS_TAG = "Others"
+_SUBJECT = re.compile(r"(Subject\d+)")
+
+
+def find_sequences(root: Path) -> list[Path]:
+    """Sequence folders under ``root`` (``root`` itself if it is one): folders with a ``GND/``."""
+    if not root.is_dir():
+        raise DataError(f"{root}: folder not found")
+    if (root / "GND").is_dir():
+        return [root]
+    seqs = sorted(p.parent for p in root.rglob("GND") if p.is_dir())
+    if not seqs:
+        raise DataError(f"{root}: no Vi-Fi sequence folder (a folder with GND/vott-json-export/ and IMU/) under it")
+    return seqs
+
+
+def frame_time(name: str, tz: ZoneInfo, where: str) -> float:
+    """Epoch seconds of a VoTT asset name such as ``2021-10-04%2014_31_27.338290.png``."""
+    stem = urllib.parse.unquote(name).rsplit(".", 1)[0] if name.count(".") >= 2 else urllib.parse.unquote(name)
+    date, _, clock = stem.strip().partition(" ")
+    try:
+        local = _dt.datetime.strptime(f"{date} {clock.replace('_', ':')}", "%Y-%m-%d %H:%M:%S.%f")
+    except ValueError:
+        raise DataError(f"{where}: asset name {name!r}: expected the frame's local time, e.g. "
+                        "'2021-10-04 14_31_27.338290.png'") from None
+    return local.replace(tzinfo=tz).timestamp()
+
+
+def _num(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise DataError(f"{where}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def read_vott(path: Path, tz: ZoneInfo, allowed_tags: set[str]) -> tuple[np.ndarray, dict[str, dict[int, np.ndarray]], tuple[int, int]]:
+    """Frame times (F,), boxes per tag per frame index, and the image size of a VoTT export."""
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: unreadable ({exc})") from None
+    assets = raw.get("assets") if isinstance(raw, dict) else None
+    if not isinstance(assets, dict) or not assets:
+        raise DataError(f"{path}: assets: expected an object of labelled frames")
+    frames: list[tuple[float, str, list]] = []
+    size = None
+    for aid, entry in assets.items():
+        w = f"{path}: assets.{aid}"
+        asset = entry.get("asset") if isinstance(entry, dict) else None
+        if not isinstance(asset, dict) or not isinstance(asset.get("name"), str):
+            raise DataError(f"{w}.asset.name: expected the frame's file name")
+        regions = entry.get("regions", [])
+        if not isinstance(regions, list):
+            raise DataError(f"{w}.regions: expected a list")
+        if size is None and isinstance(asset.get("size"), dict):
+            sz = asset["size"]
+            size = (int(_num(sz.get("width"), f"{w}.asset.size.width")), int(_num(sz.get("height"), f"{w}.asset.size.height")))
+        frames.append((frame_time(asset["name"], tz, w), aid, regions))
+    if not any(r for _, _, r in frames):
+        raise DataError(f"{path}: no regions: the export has no labelled box")
+    frames.sort(key=lambda f: (f[0], f[1]))
+    times = np.array([f[0] for f in frames])
+    keep = np.concatenate([[True], np.diff(times) > 0])  # one asset per frame time
+    boxes: dict[str, dict[int, np.ndarray]] = {}
+    fi = -1
+    for (t, aid, regions), k in zip(frames, keep):
+        fi += int(k)
+        if not k:
+            continue
+        for j, reg in enumerate(regions):
+            w = f"{path}: assets.{aid}.regions[{j}]"
+            tags = reg.get("tags") if isinstance(reg, dict) else None
+            if not isinstance(tags, list) or len(tags) != 1 or not isinstance(tags[0], str):
+                raise DataError(f"{w}.tags: expected one subject tag, got {tags!r}")
+            tag = tags[0]
+            if tag not in allowed_tags:
+                raise DataError(f"{w}.tags: unknown tag {tag!r} (expected {OTHERS_TAG!r} or a subject with an IMU file: "
+                                f"{', '.join(sorted(allowed_tags - {OTHERS_TAG})) or 'none'})")
+            bb = reg.get("boundingBox")
+            if not isinstance(bb, dict):
+                raise DataError(f"{w}.boundingBox: expected {{height, width, left, top}}")
+            box = np.array([_num(bb.get(k), f"{w}.boundingBox.{k}") for k in ("left", "top", "width", "height")])
+            if box[2] <= 0 or box[3] <= 0:
+                raise DataError(f"{w}.boundingBox: expected a positive width and height, got {bb}")
+            boxes.setdefault(tag, {})[fi] = box
+    return times[keep], boxes, size or (VIFI_INTRINSICS["width"], VIFI_INTRINSICS["height"])
+
+
+def read_imu(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The streams of one phone's CSV: tag -> (times (K,) epoch s, values (K, C)), sorted in time."""
+    rows: dict[str, list[tuple[float, list[float]]]] = {}
+    seen_data = False
+    with path.open(encoding="utf-8", errors="replace") as fh:
+        for ln, line in enumerate(fh, start=1):
+            line = line.strip()
+            if not line:
+                continue
+            f = [x.strip() for x in line.split(",")]
+            try:
+                ms = int(f[0])
+            except ValueError:
+                if not seen_data and ln <= 3:
+                    continue  # a header line
+                raise DataError(f"{path}:{ln}: timestamp {f[0]!r}: expected milliseconds since the epoch") from None
+            seen_data = True
+            tag = f[1] if len(f) > 1 else ""
+            if tag in IGNORED_TAGS:
+                continue
+            need = IMU_TAGS.get(tag, 2 if tag == "GPS" else None)
+            if need is None:
+                raise DataError(f"{path}:{ln}: unknown sensor tag {tag!r} (expected one of "
+                                f"{', '.join([*IMU_TAGS, 'GPS', *IGNORED_TAGS])})")
+            if len(f) - 2 < need:
+                raise DataError(f"{path}:{ln}: {tag}: expected {need} values, got {len(f) - 2}")
+            vals = []
+            for v in f[2:2 + need]:
+                try:
+                    x = float(v)
+                except ValueError:
+                    raise DataError(f"{path}:{ln}: {tag} value {v!r}: expected a number") from None
+                if not np.isfinite(x):
+                    raise DataError(f"{path}:{ln}: {tag} value {v!r}: expected a finite number")
+                vals.append(x)
+            if tag == "GPS" and not (abs(vals[0]) <= 90 and abs(vals[1]) <= 180):
+                raise DataError(f"{path}:{ln}: GPS: expected latitude, longitude in degrees, got {vals[0]}, {vals[1]}")
+            rows.setdefault(tag, []).append((ms / 1000.0, vals))
+    out = {}
+    for tag, rs in rows.items():
+        t = np.array([r[0] for r in rs])
+        v = np.array([r[1] for r in rs])
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        out[tag] = (t[keep], v[keep])
+    if "GPS" not in out:
+        raise DataError(f"{path}: no GPS rows (the phone's position stream)")
+    return out
+
+
+def subject_of(path: Path) -> str:
+    """``Subject<N>`` from a phone file's name."""
+    m = _SUBJECT.search(path.name)
+    if not m:
+        raise DataError(f"{path}: cannot tell the subject from the file name (expected e.g. A_Subject1_Phone_Oct_4,_2021.csv)")
+    return m.group(1)
+
+
+def read_sequence(seq: Path, tz: ZoneInfo) -> tuple[SceneData, tuple[int, int]]:
+    """One sequence folder as a scene (ENU about its mean GPS fix) and its image size."""
+    import pymap3d
+
+    vott_dir, imu_dir = seq / "GND" / "vott-json-export", seq / "IMU"
+    for d in (vott_dir, imu_dir):
+        if not d.is_dir():
+            raise DataError(f"{d}: folder not found")
+    exports = sorted(vott_dir.glob("*.json"))
+    if len(exports) != 1:
+        raise DataError(f"{vott_dir}: expected one VoTT JSON export, found {len(exports)}")
+    csvs = sorted(imu_dir.glob("*.csv"))
+    if not csvs:
+        raise DataError(f"{imu_dir}: no phone CSV files")
+    phones: dict[str, tuple[Path, dict]] = {}
+    for c in csvs:
+        s = subject_of(c)
+        if s in phones:
+            raise DataError(f"{c}: a second file for {s} (the first is {phones[s][0].name})")
+        phones[s] = (c, read_imu(c))
+    t_frames, boxes, size = read_vott(exports[0], tz, set(phones) | {OTHERS_TAG})
+    lat_lon = np.concatenate([p[1]["GPS"][1][:, :2] for p in phones.values()])
+    lat0, lon0 = lat_lon.mean(axis=0)
+    agents = []
+    for subj, (csv, streams) in sorted(phones.items()):
+        tg, ll = streams["GPS"]
+        cover = np.flatnonzero((t_frames >= tg[0]) & (t_frames <= tg[-1]))
+        if cover.size == 0:
+            raise DataError(f"{csv}: GPS timestamps {tg[0]:.3f}..{tg[-1]:.3f} s do not overlap the camera frames "
+                            f"{t_frames[0]:.3f}..{t_frames[-1]:.3f} s of {exports[0]}")
+        e, n, _ = pymap3d.geodetic2enu(ll[:, 0], ll[:, 1], np.zeros(len(ll)), lat0, lon0, 0.0)
+        enu = np.stack([np.asarray(e), np.asarray(n)], axis=1)
+        tf = t_frames[cover]
+        box = np.full((cover.size, 4), np.nan)
+        mine = boxes.get(subj, {})
+        if mine:
+            idx = np.array(sorted(mine))
+            pos = np.searchsorted(cover, idx)
+            ok = (pos < cover.size) & (cover[np.minimum(pos, cover.size - 1)] == idx)
+            box[pos[ok]] = np.stack([mine[i] for i in idx[ok]])
+        imu = {}
+        for tag, (ti, vi) in streams.items():
+            if tag == "GPS":
+                continue
+            names = ("w", "x", "y", "z") if tag == "Quaternion" else ("x", "y", "z")
+            res = resample_nearest(ti, vi, tf) if len(ti) > 1 else np.repeat(vi, len(tf), axis=0)
+            for k, nm in enumerate(names):
+                imu[f"imu_{tag.lower()}_{nm}"] = res[:, k]
+        agents.append(AgentTrack(
+            agent_id=subj, type="pedestrian", frames=cover, sensor=resample_linear(tg, enu, tf),
+            sensor_nearest=resample_nearest(tg, enu, tf), box=box, visible=np.isfinite(box).all(axis=1),
+            occlusion=np.full(cover.size, np.nan), imu=imu))
+    return SceneData(seq.name, t_frames - t_frames[0], agents), size
+
+
+def import_vifi(root: str | Path, out: str | Path, config: dict[str, Any], overwrite: bool = False,
+                progress: bool = True) -> str:
+    """Import every Vi-Fi sequence under ``root`` into a dataset at ``out``; return its content hash.
+
+    ``config`` is an import config (``oostraj_bench/datasets/configs/vifi-paper.toml``): the
+    task name and seed, the split protocol, the frame rate, the time zone and the window spec.
+    """
+    from oostraj_bench.datasets.assemble import build_dataset, finish_scenes
+    from oostraj_bench.datasets.import_config import parse_import_config
+    from oostraj_bench.progress import progress_bar
+    from oostraj_bench.storage import write_dataset
+
+    cfg = parse_import_config(config, "vifi")
+    try:
+        tz = ZoneInfo(cfg.source.timezone)
+    except (ZoneInfoNotFoundError, ValueError):
+        raise DataError(f"source.timezone: unknown time zone {cfg.source.timezone!r}") from None
+    seqs = find_sequences(Path(root))
+    scenes, size = [], None
+    bar = progress_bar(len(seqs), "import vifi", unit="seq", enabled=progress)
+    for s in seqs:
+        sc, size = read_sequence(s, tz)
+        scenes.append(sc)
+        bar.update(1)
+    bar.close()
+    if len({s.scene_id for s in scenes}) != len(scenes):
+        raise DataError(f"{root}: two sequence folders share a name; give each its own")
+    scenes, splits = finish_scenes(scenes, cfg)
+    ds = build_dataset(scenes, name=cfg.task.name, source="vifi", source_version="vott-2.1", hz=cfg.source.hz,
+                       splits=splits, config=config, noise=cfg.noise, image_size=size,
+                       extra={"camera_intrinsics": VIFI_INTRINSICS, "sequences": [s.name for s in seqs],
+                              "timezone": cfg.source.timezone})
+    return write_dataset(out, ds, overwrite=overwrite)

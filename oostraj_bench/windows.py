@@ -176,6 +176,7 @@ class _Scene:
     occlusion: np.ndarray      # (A, F)
     occlusion_building: np.ndarray | None  # (A, F), where the dataset has buildings
     frame0: int
+    t: np.ndarray              # (F,) seconds (NaN on frames without any agent)
 
 
 def _col(table: pa.Table, name: str, dtype=None) -> np.ndarray:
@@ -224,7 +225,27 @@ def _dense_scene(scene_id: str, tracks: pa.Table, agents: pa.Table) -> _Scene:
         occlusion_building=(dense(["occlusion_building"], np.float32, np.nan)[..., 0]
                             if "occlusion_building" in tracks.column_names else None),
         frame0=f0,
+        t=_frame_times(fi, _col(tracks, "t", np.float64), F),
     )
+
+
+def _frame_times(fi: np.ndarray, t: np.ndarray, n_frames: int) -> np.ndarray:
+    out = np.full(n_frames, np.nan)
+    out[fi] = t
+    return out
+
+
+def dense_scenes(ds: Dataset, scene_ids: list[str], min_frames: int):
+    """Yield ``(k, scene_id, scene)`` for the ``k``-th of ``scene_ids`` that has tracks over at
+    least ``min_frames`` frames, as dense (agent, frame) arrays (:class:`_Scene`)."""
+    scene_col = ds.tracks.column("scene_id")
+    for k, scene_id in enumerate(scene_ids):
+        tr = ds.tracks.filter(pc.equal(scene_col, scene_id))
+        if tr.num_rows == 0:
+            continue
+        sc = _dense_scene(scene_id, tr, ds.agents)
+        if sc.exists.shape[1] >= min_frames:
+            yield k, scene_id, sc
 
 
 def _scene_cameras(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
@@ -287,16 +308,9 @@ def build_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> Windo
     max_occ = float(ds.meta.config.get("visibility", {}).get("max_occlusion", 0.5))
     T, Tp, N = spec.t_obs, spec.t_pred, spec.max_context
     L = T + Tp
-    scene_col = ds.tracks.column("scene_id")
     parts: list[dict[str, list]] = []
-    for k, scene_id in enumerate(ds.meta.splits[split]):
-        tr = ds.tracks.filter(pc.equal(scene_col, scene_id))
-        if tr.num_rows == 0:
-            continue
-        sc = _dense_scene(scene_id, tr, ds.agents)
+    for k, scene_id, sc in dense_scenes(ds, ds.meta.splits[split], L):
         A, F = sc.exists.shape
-        if F < L:
-            continue
         P = _scene_cameras(ds, scene_id, sc.frame0, F)
         starts = np.arange(0, F - L + 1, spec.stride)
         centre = box_centers(sc.box)

@@ -173,26 +173,16 @@ def export_oostraj_pkl(dataset: str | Path, out: str | Path, length: int = 200, 
 
     from oostraj_bench.atomic import write_bytes_atomic
     from oostraj_bench.storage import read_dataset
-    from oostraj_bench.windows import _dense_scene, _window_all
+    from oostraj_bench.windows import _window_all, dense_scenes
 
     ds = read_dataset(dataset)
     res: dict[str, list] = {k: [] for k in VIFI_KEYS}
-    scene_col = ds.tracks.column("scene_id")
-    import pyarrow.compute as pc
-
     for split in ("train", "val", "test"):
-        for k, sid in enumerate(ds.meta.splits[split]):
-            tr = ds.tracks.filter(pc.equal(scene_col, sid))
-            if tr.num_rows == 0:
-                continue
-            sc = _dense_scene(sid, tr, ds.agents)
-            A, F = sc.exists.shape
-            if F < length:
-                continue
+        for k, sid, sc in dense_scenes(ds, ds.meta.splits[split], length):
+            F = sc.exists.shape[1]
             starts = np.arange(0, F - length + 1, stride)
             ok = _window_all(sc.exists & np.isfinite(sc.box).all(-1) & np.isfinite(sc.sensor).all(-1), starts, length)
-            t_all = np.full(F, np.nan)
-            t_all[_col_frames(tr) - sc.frame0] = tr.column("t").to_numpy()
+            t_all = sc.t
             for si, s in enumerate(starts):
                 cand = np.flatnonzero(ok[:, si])
                 if cand.size < n_subjects:
@@ -218,6 +208,3 @@ def export_oostraj_pkl(dataset: str | Path, out: str | Path, length: int = 200, 
     write_bytes_atomic(out, buf.getvalue())
     return len(res["bbx"])
 
-
-def _col_frames(tr) -> np.ndarray:
-    return tr.column("frame").to_numpy().astype(np.int64)

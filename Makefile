@@ -40,14 +40,16 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 	$(BIN)/python benchmarks/training.py
 
-# The default OOSTraj config against the paper-size one, trained for the same 10 minutes each.
+# The default OOSTraj config against the paper-size one, trained for the same 5 minutes each.
 bench-paper: $(STAMP)
-	$(BIN)/python benchmarks/training.py --paper-budget 10
+	$(BIN)/python benchmarks/training.py --paper-budget 5
 
 # Regenerate the published board: synth-urban-static-v1 with every geometric baseline and the
-# oracle, then the paper's Tables 1-3 (18 learned models x 2 tasks x 3 seeds; resumable: models
+# oracle, the other v1 tasks with the two main geometric baselines and the oracle, then the
+# paper's Tables 1-3 (18 learned models x 2 tasks x 3 seeds; resumable: models
 # with a record for the current data are skipped, so delete leaderboard/results to redo them).
 PLAN := baselines/configs/paper_tables.toml
+OTHER_TASKS := synth-urban-masked-v1 synth-urban-ego-v1 synth-highway-ego-v1
 leaderboard: $(STAMP)
 	$(BIN)/oostraj generate synth-urban-static-v1 --workers 2 --out runs/v1 --overwrite
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
@@ -65,6 +67,11 @@ leaderboard: $(STAMP)
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.kalman:KalmanHomography
 	$(BIN)/oostraj oracle --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
+	for t in $(OTHER_TASKS); do \
+		$(BIN)/oostraj evaluate --task $$t --workers 2 --results leaderboard/results --model baselines.calibrated:CalibratedPinhole && \
+		$(BIN)/oostraj evaluate --task $$t --results leaderboard/results --model baselines.geometric:HomographyCV && \
+		$(BIN)/oostraj oracle --task $$t --results leaderboard/results || exit 1; \
+	done
 	$(BIN)/oostraj run-plan $(PLAN) --results leaderboard/results --data synth-urban-static-v1=runs/v1 --workers 2
 	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
 		--plan $(PLAN)

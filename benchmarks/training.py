@@ -5,9 +5,10 @@ width 256, 4 heads, feed-forward 1024, attending over all 100 frames (token stri
 
 1. ``throughput``: training windows per second of each config, on the same windows of the
    paper's shape (100 + 100 frames, 8 context slots), in the same run; the ratio (target >= 5).
-2. ``equal budget`` (``make bench-paper``, about 2 x BUDGET minutes plus the data): both
-   configs trained on ``synth-urban-static-v1`` for the same wall-clock budget, then scored on its
-   test split; the default should reach at least the paper-size test SUM.
+2. ``equal budget`` (``make bench-paper``, about 2 x BUDGET minutes plus the data and 3 minutes
+   of paper-size prediction): both configs trained on ``synth-urban-static-v1`` for the same
+   wall-clock budget, then scored on the same 500 seeded test windows; the default should reach
+   at least the paper-size test SUM.
 
 Run: ``python benchmarks/training.py [--paper-budget MINUTES]``.
 """
@@ -75,14 +76,20 @@ def _n_params(config: dict) -> int:
     return sum(p.numel() for p in m.build(Shape(100, 100, 8, m.token_stride)).parameters())
 
 
-def bench_equal_budget(minutes: float) -> dict[str, float]:
-    """Both configs trained on synth-urban-static-v1 for ``minutes`` each; test SUM of each."""
+def bench_equal_budget(minutes: float, n_test: int = 500) -> dict[str, float]:
+    """Both configs trained on synth-urban-static-v1 for ``minutes`` each; the test SUM of each
+    on the same seeded ``n_test`` test windows (the paper-size model predicts about 5 windows/s
+    on 2 cores, so the 5,185 test windows would take it 20 minutes)."""
+    import numpy as np
+
     from baselines.learned import OOSTraj
     from oostraj_bench.harness import load_task
     from oostraj_bench.scoring import score
 
     task = load_task("synth-urban-static-v1", workers=2)
-    out: dict[str, float] = {}
+    idx = np.sort(np.random.default_rng(0).choice(len(task.test), min(n_test, len(task.test)), replace=False))
+    test = task.test.subset(idx)
+    out: dict[str, float] = {"n_test": float(len(test))}
     for key, cfg in (("default", {}), ("paper", {**PAPER_SIZE, "batch_size": 16})):
         m = OOSTraj(max_minutes=minutes, **cfg)
         t0 = time.perf_counter()
@@ -90,7 +97,7 @@ def bench_equal_budget(minutes: float) -> dict[str, float]:
         out[f"{key}_fit_s"] = time.perf_counter() - t0
         out[f"{key}_epochs"] = len(m.log.train_loss)
         out[f"{key}_wps"] = m.log.windows_per_s
-        res = score(m.predict(task.test.inputs), task.test.inputs, task.test.truth, n_boot=200)
+        res = score(m.predict(test.inputs), test.inputs, test.truth, n_boot=200)
         out[f"{key}_sum"] = res["metrics"]["sum"]["mean"]
     return out
 
@@ -106,7 +113,7 @@ def main() -> None:
     if args.paper_budget:
         e = bench_equal_budget(args.paper_budget)
         print(f"training    equal budget of {args.paper_budget:g} min on synth-urban-static-v1: "
-              f"default {e['default_epochs']:.0f} epochs, test SUM {e['default_sum']:.2f}; "
+              f"{e['n_test']:.0f} test windows: default {e['default_epochs']:.0f} epochs, test SUM {e['default_sum']:.2f}; "
               f"paper size {e['paper_epochs']:.0f} epochs, test SUM {e['paper_sum']:.2f}  (target: default <= paper size)")
 
 

@@ -15,6 +15,7 @@ A plan is TOML::
     id = "table1"
     title = "Table 1: quantitative comparison"
     rows = ["OOSTraj"]                    # model names, in order
+    references = ["CalibratedPinhole"]    # optional: other records' names, shown for context
 
 ``oostraj run-plan`` evaluates every entry that has no record yet (so a stopped run resumes);
 ``oostraj leaderboard --plan`` adds the tables, each cell the mean +- standard deviation over
@@ -51,6 +52,7 @@ class PlanTable:
     title: str
     rows: tuple[str, ...]
     note: str = ""
+    references: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -102,11 +104,14 @@ def parse_plan(raw: dict[str, Any], where: str = "plan") -> Plan:
     tables = []
     for i, t in enumerate(raw.get("table", [])):
         w = f"{where}: table[{i}]"
-        _keys(t, w, {"id", "title", "rows", "note"}, {"id", "title", "rows"})
+        _keys(t, w, {"id", "title", "rows", "note", "references"}, {"id", "title", "rows"})
         bad = [r for r in t["rows"] if r not in names]
         if bad:
             raise ConfigError(f"{w}: rows: {bad[0]!r} is not a model of the plan")
-        tables.append(PlanTable(str(t["id"]), str(t["title"]), tuple(t["rows"]), str(t.get("note", ""))))
+        refs = t.get("references", [])
+        if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
+            raise ConfigError(f"{w}: references: expected a list of record names")
+        tables.append(PlanTable(str(t["id"]), str(t["title"]), tuple(t["rows"]), str(t.get("note", "")), tuple(refs)))
     return Plan(tuple(tasks), tuple(seeds), tuple(models), tuple(tables))
 
 
@@ -139,6 +144,11 @@ def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
                 recs = [r for r in by.get((task, name, m.model), []) if r.config == m.config]
                 cells = [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), _cell(recs, "ade_p"), str(len(recs))]
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            for name in t.references:  # rows from other records of the task (e.g. geometric baselines)
+                recs = [r for (tk, n, _), rs in by.items() if tk == task and n == name for r in rs]
+                if recs:
+                    cells = [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), _cell(recs, "ade_p"), str(len(recs))]
+                    lines.append(f"| *{name}* (reference) | " + " | ".join(cells) + " |")
             lines.append("")
     return lines
 

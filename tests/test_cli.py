@@ -315,6 +315,7 @@ config = {small} }}
 id = "t1"
 title = "Table 1: comparison"
 rows = ["Vanilla GRU", "OOSTraj"]
+references = ["SensorConstant"]
 ''')
     res = home / "res"
     data = f"synth-urban-static-mini={tiny_dataset}"
@@ -324,6 +325,7 @@ rows = ["Vanilla GRU", "OOSTraj"]
     assert "4 evaluations run" in out and len(list(res.glob("*.json"))) == 4
     code, out, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data, "--no-progress")
     assert code == 0 and "0 evaluations run" in out
+    assert evaluate(capsys, tiny_dataset, res, "baselines.constant:SensorConstant")[0] == 0
     md = home / "board" / "README.md"
     code, out, err = run(capsys, "leaderboard", "--results", str(res), "--out", str(md), "--plan", str(plan),
                          "--html", str(home / "board" / "index.html"))
@@ -333,6 +335,7 @@ rows = ["Vanilla GRU", "OOSTraj"]
     table = text.split("### Table 1: comparison")[1]
     row = next(line for line in table.splitlines() if line.startswith("| OOSTraj |"))
     assert "±" in row and row.rstrip().endswith("| 2 |")
+    assert "| *SensorConstant* (reference) |" in table
     assert "<h3>Table 1: comparison</h3>" in (home / "board" / "index.html").read_text()
     plan.write_text(plan.read_text().replace('rows = ["Vanilla GRU", "OOSTraj"]', 'rows = ["LSTM"]'))
     code, _, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data)

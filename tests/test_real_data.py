@@ -265,3 +265,21 @@ def test_cli_import_evaluate_and_refusals(tmp_path: Path, capsys, monkeypatch) -
     assert all(t in listed for t in ("vifi-paper", "vifi-clean", "jrdb-paper", "jrdb-clean"))
     assert main(["export", "oostraj-pkl", str(tmp_path / "ds"), "--out", str(tmp_path / "x.pkl")]) == 2
     assert "no window of 200 frames" in capsys.readouterr().err and not (tmp_path / "x.pkl").exists()
+
+
+def test_import_the_jrdb_pickle_layout(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    boxes = [np.concatenate([rng.uniform(0, 3000, (60, 3, 2)), np.full((60, 3, 2), 40.0)], -1) for _ in range(5)]
+    boxes[0][10, 2] = -1  # a missing subject
+    pos = [rng.normal(0, 5, (60, 3, 3)) for _ in range(5)]
+    (tmp_path / "jrdb.pkl").write_bytes(pickle.dumps((boxes, [torch.tensor(p) for p in pos])))
+    cfg = import_config("jrdb")
+    import_oostraj_pkl(tmp_path / "jrdb.pkl", tmp_path / "ds", cfg, kind="jrdb", progress=False)
+    ds = read_dataset(tmp_path / "ds")
+    assert ds.meta.splits["test"] == ["w00000", "w00001", "w00002", "w00003"] and ds.meta.extra["image_size"] == [3760, 480]
+    s2 = _agent(ds, "w00000", "subject2")
+    assert np.isnan(s2["box_x"][10]) and not s2["visible"][10] and s2["visible"][11]
+    np.testing.assert_allclose(s2["sensor_x"], pos[0][:, 2, 0])
+    (tmp_path / "bad.pkl").write_bytes(pickle.dumps((boxes, pos[:2])))
+    with pytest.raises(DataError, match="5 box windows but 2 position windows"):
+        import_oostraj_pkl(tmp_path / "bad.pkl", tmp_path / "ds2", cfg, kind="jrdb", progress=False)

@@ -2,8 +2,8 @@
 
 The examples are chosen from the task's test windows by a fixed seed that depends on the task's
 windows only (never on the model or the run's seed), so every record of a task carries the same
-windows and the board can draw models side by side. Each example holds, in pixels: the true
-boxes over the observation and the future, the target's sensor track projected through the true
+windows and the board can draw models side by side. Each example holds, in pixels, on at most
+:data:`MAX_POINTS` evenly spaced frames of each series: the true boxes over the observation and the future, the target's sensor track projected through the true
 camera (where the dataset has one; drawn for orientation only, no model ever sees it), and the
 model's denoised and predicted boxes.
 """
@@ -22,6 +22,8 @@ from oostraj_bench.windows import Inputs, Truth
 
 #: Examples kept per record.
 N_EXAMPLES = 3
+#: Points kept per series of an example (evenly spaced frames, the first and last included).
+MAX_POINTS = 50
 
 
 def pick_examples(window_id: np.ndarray, reason: np.ndarray, n: int = N_EXAMPLES) -> np.ndarray:
@@ -63,8 +65,14 @@ def _project_ground(xy: np.ndarray, P: np.ndarray) -> np.ndarray:
     return uv
 
 
+def thin(a: np.ndarray, n: int = MAX_POINTS) -> np.ndarray:
+    """At most ``n`` evenly spaced rows of (T, ...) ``a``, keeping the first and the last."""
+    idx = np.unique(np.linspace(0, len(a) - 1, min(len(a), n)).round().astype(int))
+    return np.asarray(a)[idx]
+
+
 def _rounded(a: np.ndarray) -> list:
-    return np.round(np.asarray(a, dtype=np.float64), 1).tolist()
+    return np.round(thin(np.asarray(a, dtype=np.float64)), 1).tolist()
 
 
 def example_payload(denoised: np.ndarray, future: np.ndarray, future_prob: np.ndarray | None,

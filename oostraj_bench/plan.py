@@ -124,7 +124,8 @@ def _cell(recs: list[ResultRecord], metric: str) -> str:
     v = np.array([r.score["metrics"][metric]["mean"] for r in recs if metric in r.score["metrics"]])
     if v.size == 0:
         return "n/a"
-    return f"{v.mean():.2f} ± {v.std():.2f}" if v.size > 1 else f"{v[0]:.2f}"
+    d = 2 if abs(v.mean()) >= 1 else 4  # small errors (e.g. the highway task's) keep their digits
+    return f"{v.mean():.{d}f} ± {v.std():.{d}f}" if v.size > 1 else f"{v[0]:.{d}f}"
 
 
 def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:

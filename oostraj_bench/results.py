@@ -52,10 +52,19 @@ def record_filename(task: str, name: str, config: dict[str, Any], seed: int) -> 
     return slug + ".json"
 
 
+_NUMBER_LIST = re.compile(r"\[[-0-9.eEinfaNIy,\s]*\]")
+
+
+def dumps_record(rec: ResultRecord) -> str:
+    """The record as indented JSON, with lists of numbers kept on one line."""
+    text = json.dumps(dataclasses.asdict(rec), indent=1, sort_keys=True, allow_nan=True)
+    return _NUMBER_LIST.sub(lambda m: re.sub(r"\s+", " ", m.group(0)).replace("[ ", "[").replace(" ]", "]"), text) + "\n"
+
+
 def write_record(directory: str | Path, rec: ResultRecord) -> Path:
     """Write ``rec`` into ``directory`` atomically; return the file's path."""
     path = Path(directory) / rec.filename()
-    write_text_atomic(path, json.dumps(dataclasses.asdict(rec), indent=1, sort_keys=True, allow_nan=True) + "\n")
+    write_text_atomic(path, dumps_record(rec))
     return path
 
 

@@ -20,13 +20,13 @@ The stitched image is a cylindrical panorama, not a pinhole image: the camera is
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from oostraj_bench.datasets.assemble import AgentTrack, SceneData
+from oostraj_bench.datasets.parse import number, read_json
 from oostraj_bench.errors import DataError
 
 STITCHED_SIZE = (3760, 480)
@@ -34,19 +34,10 @@ OCCLUSION = {"Fully_visible": 0.0, "Mostly_visible": 0.25, "Severely_occluded": 
 TYPES = {"pedestrian": "pedestrian"}
 
 
-def _load(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(f"{path}: file not found") from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: unreadable ({exc})") from None
 
 
 def _labels(path: Path) -> dict[int, list]:
-    raw = _load(path)
+    raw = read_json(path)
     labels = raw.get("labels") if isinstance(raw, dict) else None
     if not isinstance(labels, dict):
         raise DataError(f"{path}: labels: expected an object of frames")
@@ -62,10 +53,6 @@ def _labels(path: Path) -> dict[int, list]:
     return out
 
 
-def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise DataError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
 
 
 def _label_id(obj: Any, where: str) -> str:
@@ -84,7 +71,7 @@ def frame_times(root: Path, seq: str, n_frames: int, hz: float) -> np.ndarray:
         p = root / "timestamps" / seq / name
         if not p.is_file():
             continue
-        raw = _load(p)
+        raw = read_json(p)
         data = raw.get("data") if isinstance(raw, dict) else None
         if not isinstance(data, list):
             raise DataError(f"{p}: data: expected a list of frames")
@@ -93,9 +80,9 @@ def frame_times(root: Path, seq: str, n_frames: int, hz: float) -> np.ndarray:
             w = f"{p}: data[{i}]"
             if not isinstance(d, dict):
                 raise DataError(f"{w}: expected an object")
-            fid = int(_num(d.get("frame_id"), f"{w}.frame_id"))
+            fid = int(number(d.get("frame_id"), f"{w}.frame_id"))
             if 0 <= fid < n_frames:
-                t[fid] = _num(d.get("timestamp"), f"{w}.timestamp")
+                t[fid] = number(d.get("timestamp"), f"{w}.timestamp")
         if np.isnan(t).any():
             raise DataError(f"{p}: no timestamp for frame {int(np.flatnonzero(np.isnan(t))[0])}")
         if (np.diff(t) <= 0).any():
@@ -121,8 +108,8 @@ def read_sequence(root: Path, seq: str, hz: float) -> SceneData:
             box = o.get("box")
             if not isinstance(box, dict):
                 raise DataError(f"{w}.box: expected {{cx, cy, cz, l, w, h, rot_z}}")
-            sensor.setdefault(lid, {})[f] = (_num(box.get("cx"), f"{w}.box.cx"), _num(box.get("cy"), f"{w}.box.cy"))
-            dims.setdefault(lid, []).append(tuple(_num(box.get(k), f"{w}.box.{k}") for k in ("l", "w", "h")))
+            sensor.setdefault(lid, {})[f] = (number(box.get("cx"), f"{w}.box.cx"), number(box.get("cy"), f"{w}.box.cy"))
+            dims.setdefault(lid, []).append(tuple(number(box.get(k), f"{w}.box.{k}") for k in ("l", "w", "h")))
     boxes: dict[str, dict[int, tuple[np.ndarray, float]]] = {}
     for f, objs in l2.items():
         for j, o in enumerate(objs):
@@ -131,7 +118,7 @@ def read_sequence(root: Path, seq: str, hz: float) -> SceneData:
             b = o.get("box")
             if not (isinstance(b, list) and len(b) == 4):
                 raise DataError(f"{w}.box: expected [x, y, w, h], got {b!r}")
-            bb = np.array([_num(v, f"{w}.box[{k}]") for k, v in enumerate(b)])
+            bb = np.array([number(v, f"{w}.box[{k}]") for k, v in enumerate(b)])
             if bb[2] <= 0 or bb[3] <= 0:
                 raise DataError(f"{w}.box: expected a positive width and height, got {b!r}")
             occ_name = (o.get("attributes") or {}).get("occlusion")

@@ -23,7 +23,6 @@ have no sensor track and are not imported. The ZED camera's intrinsics are recor
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import re
 import urllib.parse
 from pathlib import Path
@@ -33,6 +32,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 import numpy as np
 
 from oostraj_bench.datasets.assemble import AgentTrack, SceneData, resample_linear, resample_nearest
+from oostraj_bench.datasets.parse import number, read_json
 from oostraj_bench.errors import DataError
 
 #: The ZED camera of Vi-Fi (1280x720).
@@ -69,20 +69,11 @@ def frame_time(name: str, tz: ZoneInfo, where: str) -> float:
     return local.replace(tzinfo=tz).timestamp()
 
 
-def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise DataError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
 
 
 def read_vott(path: Path, tz: ZoneInfo, allowed_tags: set[str]) -> tuple[np.ndarray, dict[str, dict[int, np.ndarray]], tuple[int, int]]:
     """Frame times (F,), boxes per tag per frame index, and the image size of a VoTT export."""
-    try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: unreadable ({exc})") from None
+    raw = read_json(path)
     assets = raw.get("assets") if isinstance(raw, dict) else None
     if not isinstance(assets, dict) or not assets:
         raise DataError(f"{path}: assets: expected an object of labelled frames")
@@ -98,7 +89,7 @@ def read_vott(path: Path, tz: ZoneInfo, allowed_tags: set[str]) -> tuple[np.ndar
             raise DataError(f"{w}.regions: expected a list")
         if size is None and isinstance(asset.get("size"), dict):
             sz = asset["size"]
-            size = (int(_num(sz.get("width"), f"{w}.asset.size.width")), int(_num(sz.get("height"), f"{w}.asset.size.height")))
+            size = (int(number(sz.get("width"), f"{w}.asset.size.width")), int(number(sz.get("height"), f"{w}.asset.size.height")))
         frames.append((frame_time(asset["name"], tz, w), aid, regions))
     if not any(r for _, _, r in frames):
         raise DataError(f"{path}: no regions: the export has no labelled box")
@@ -123,7 +114,7 @@ def read_vott(path: Path, tz: ZoneInfo, allowed_tags: set[str]) -> tuple[np.ndar
             bb = reg.get("boundingBox")
             if not isinstance(bb, dict):
                 raise DataError(f"{w}.boundingBox: expected {{height, width, left, top}}")
-            box = np.array([_num(bb.get(k), f"{w}.boundingBox.{k}") for k in ("left", "top", "width", "height")])
+            box = np.array([number(bb.get(k), f"{w}.boundingBox.{k}") for k in ("left", "top", "width", "height")])
             if box[2] <= 0 or box[3] <= 0:
                 raise DataError(f"{w}.boundingBox: expected a positive width and height, got {bb}")
             boxes.setdefault(tag, {})[fi] = box

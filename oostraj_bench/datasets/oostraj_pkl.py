@@ -97,6 +97,7 @@ def import_oostraj_pkl(path: str | Path, out: str | Path, config: dict[str, Any]
 
     from oostraj_bench.datasets.assemble import build_dataset
     from oostraj_bench.datasets.import_config import parse_import_config
+    from oostraj_bench.datasets.splits import clean_split
     from oostraj_bench.safe_pickle import load_restricted
     from oostraj_bench.storage import write_dataset
 
@@ -141,12 +142,8 @@ def import_oostraj_pkl(path: str | Path, out: str | Path, config: dict[str, Any]
         n_test = int(np.floor(cfg.protocol.test_fraction * len(ids)))
         splits = {"test": ids[:n_test], "train": ids[n_test:], "val": []}
     else:
-        videos = sorted({w["video"] for w in wins})
-        order = [videos[k] for k in np.random.default_rng(cfg.task.seed).permutation(len(videos))]
-        fr = cfg.protocol.split_fractions
-        n_te = max(1, int(round(fr[2] * len(order))))
-        n_va = int(round(fr[1] * len(order)))
-        part = {v: ("test" if k < n_te else "val" if k < n_te + n_va else "train") for k, v in enumerate(order)}
+        _, by_video = clean_split({w["video"]: 1 for w in wins}, tuple(cfg.protocol.split_fractions), cfg.task.seed)
+        part = {v: split for split, vs in by_video.items() for v in vs}
         splits = {s: [sid for sid, w in zip(ids, wins) if part[w["video"]] == s] for s in ("train", "val", "test")}
     size = (1280, 720) if kind == "vifi" else (3760, 480)
     extra = {"pickle": p.name, "windows": len(wins)}

@@ -86,6 +86,31 @@ def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]
     return [f"{k}={v}" for k, v in cols], body
 
 
+#: The HTML attribute of a best cell.
+BEST_ATTR = " class='best'"
+
+
+def board_cells(rows: list[Row]) -> list[list[tuple[float, str, bool]]]:
+    """Per row, per :data:`COLUMNS` entry: (mean, formatted ``mean [lo, hi]``, whether it is the
+    column's best among the submissions; references are never best)."""
+    best = {}
+    for key, _ in COLUMNS:
+        vals = [v for v in (row.value(key)[0] for row in rows if not row.reference) if np.isfinite(v)]
+        if vals:
+            best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
+    out = []
+    for row in rows:
+        cells = []
+        for key, _ in COLUMNS:
+            v = row.value(key)
+            digits = 3 if key.startswith("iou") else 2
+            is_best = (not row.reference and key in best and bool(np.isfinite(v[0]))
+                       and round(v[0], digits) == round(best[key], digits))
+            cells.append((v[0], _fmt(v, digits), is_best))
+        out.append(cells)
+    return out
+
+
 def _fmt(v: tuple[float, float, float], digits: int) -> str:
     m, lo, hi = v
     if not np.isfinite(m):
@@ -147,23 +172,10 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
         hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
         n_test = rows[0].records[0].n_windows.get("test", 0)
         lines += [f"## {task}", "", f"Data hash `{', '.join(hashes)}`, {n_test} test windows.", ""]
-        best = {}
-        for key, _ in COLUMNS:
-            vals = [row.value(key)[0] for row in rows if not row.reference]
-            vals = [v for v in vals if np.isfinite(v)]
-            if vals:
-                best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
         lines.append("| Model | Seeds | " + " | ".join(h for _, h in COLUMNS) + " |")
         lines.append("|---|---|" + "---|" * len(COLUMNS))
-        for row in rows:
-            cells = []
-            for key, _ in COLUMNS:
-                v = row.value(key)
-                digits = 3 if key.startswith("iou") else 2
-                s = _fmt(v, digits)
-                if not row.reference and key in best and np.isfinite(v[0]) and round(v[0], digits) == round(best[key], digits):
-                    s = f"**{s}**"
-                cells.append(s)
+        for row, row_cells in zip(rows, board_cells(rows)):
+            cells = [f"**{text}**" if best else text for _, text, best in row_cells]
             label = f"{row.name} (reference, not a submission)" if row.reference else row.name
             lines.append(f"| {label} `{row.model}` | {len(row.records)} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -189,34 +201,25 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
     return "\n".join(lines)
 
 
-def _markdown_tables_to_html(lines: list[str]) -> str:
-    """The pipe tables and headings of :func:`oostraj_bench.plan.render_tables` as sortable HTML."""
+def _plan_tables_html(plan, records: list[ResultRecord]) -> str:
+    """The plan's tables (:func:`oostraj_bench.plan.table_blocks`) as sortable HTML tables."""
     from html import escape
 
-    out, in_table = [], False
-    for line in lines:
-        if line.startswith("### "):
-            out.append(f"<h3>{escape(line[4:])}</h3>")
-        elif line.startswith("|---"):
-            continue
-        elif line.startswith("| "):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if not in_table:
-                out.append("<table class='board'><thead><tr>" + "".join(f"<th>{escape(c)}</th>" for c in cells)
-                           + "</tr></thead><tbody>")
-                in_table = True
-            else:
-                out.append("<tr>" + "".join(
-                    f"<td{' class=name' if i == 0 else ''} data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>"
-                    for i, c in enumerate(cells)) + "</tr>")
-        else:
-            if in_table:
-                out.append("</tbody></table>")
-                in_table = False
-            if line:
-                out.append(f"<p>{escape(line)}</p>")
-    if in_table:
-        out.append("</tbody></table>")
+    from oostraj_bench.plan import TABLE_HEADER, table_blocks
+
+    out = []
+    for b in table_blocks(plan, records):
+        out.append(f"<h3>{escape(b.title)}</h3>")
+        if b.note:
+            out.append(f"<p>{escape(b.note)}</p>")
+        for task, rows in b.tasks:
+            out.append(f"<p>{escape(task)}:</p><table class='board'><thead><tr>"
+                       + "".join(f"<th>{escape(h)}</th>" for h in TABLE_HEADER) + "</tr></thead><tbody>")
+            for name, cells, ref in rows:
+                label = f"{name} (reference)" if ref else name
+                out.append(f"<tr{' class=ref' if ref else ''}><td class='name' data-v='{escape(name)}'>{escape(label)}</td>"
+                           + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
+            out.append("</tbody></table>")
     return "\n".join(out)
 
 
@@ -259,23 +262,14 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
         hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
         parts.append(f"<h2 id='{escape(task)}'>{escape(task)}</h2><p>Data hash <code>{escape(', '.join(hashes))}</code>, "
                      f"{n_test} test windows.</p>")
-        best = {}
-        for key, _ in COLUMNS:
-            vals = [row.value(key)[0] for row in rows if not row.reference and np.isfinite(row.value(key)[0])]
-            if vals:
-                best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
         parts.append("<table class='board'><thead><tr><th>Model</th><th>Seeds</th>"
                      + "".join(f"<th>{escape(h)}</th>" for _, h in COLUMNS) + "</tr></thead><tbody>")
-        for row in rows:
+        for row, row_cells in zip(rows, board_cells(rows)):
             label = f"{row.name} (reference, not a submission)" if row.reference else row.name
             cells = [f"<td class='name' data-v='{escape(row.name)}'>{escape(label)} <code>{escape(row.model)}</code></td>",
                      f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
-            for key, _ in COLUMNS:
-                v = row.value(key)
-                digits = 3 if key.startswith("iou") else 2
-                cls = " class='best'" if (not row.reference and key in best and np.isfinite(v[0])
-                                           and round(v[0], digits) == round(best[key], digits)) else ""
-                cells.append(f"<td{cls} data-v='{v[0]:.6g}'>{escape(_fmt(v, digits))}</td>")
+            cells += [f"<td{BEST_ATTR if best else ''} data-v='{v:.6g}'>{escape(text)}</td>"
+                      for v, text, best in row_cells]
             parts.append(f"<tr{' class=ref' if row.reference else ''}>" + "".join(cells) + "</tr>")
         parts.append("</tbody></table>")
         head, body = strata_table(rows)
@@ -297,9 +291,7 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
                              f"alt='{escape(task)}: example trajectories'></p>")
     if plan is not None and plan.tables:
         parts.append("<h2>The paper's tables</h2><p>Mean ± standard deviation over seeds.</p>")
-        from oostraj_bench.plan import render_tables
-
-        parts.append(_markdown_tables_to_html(render_tables(plan, records)))
+        parts.append(_plan_tables_html(plan, records))
     if problems:
         parts.append("<h2>Skipped records</h2><ul>" + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul>")
     parts.append(f"<script>{_SORT_JS}</script></body></html>")

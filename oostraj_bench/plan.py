@@ -128,28 +128,57 @@ def _cell(recs: list[ResultRecord], metric: str) -> str:
     return f"{v.mean():.{d}f} ± {v.std():.{d}f}" if v.size > 1 else f"{v[0]:.{d}f}"
 
 
-def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
-    """Markdown lines: each table of the plan, one block per task, mean ± sd over seeds."""
+#: Columns of the plan tables: the model, then mean ± sd over seeds of each metric, then the seeds.
+TABLE_METRICS = (("sum", "SUM"), ("mse_d", "MSE-D"), ("mse_p", "MSE-P"), ("ade_p", "ADE-P px"))
+TABLE_HEADER = ("Model", *(h for _, h in TABLE_METRICS), "seeds")
+
+
+@dataclass
+class TableBlock:
+    """One plan table as data: its title and note, and per task its rows
+    ``(name, cells, is_reference)`` with cells in :data:`TABLE_HEADER` order after the name."""
+
+    title: str
+    note: str
+    tasks: list[tuple[str, list[tuple[str, list[str], bool]]]]
+
+
+def _cells(recs: list[ResultRecord]) -> list[str]:
+    return [_cell(recs, key) for key, _ in TABLE_METRICS] + [str(len(recs))]
+
+
+def table_blocks(plan: Plan, records: list[ResultRecord]) -> list[TableBlock]:
+    """Every table of the plan, filled from ``records`` (mean ± sd over seeds)."""
     by: dict[tuple[str, str, str], list[ResultRecord]] = {}
     for r in records:
         by.setdefault((r.task, r.name, r.model), []).append(r)
-    lines: list[str] = []
+    blocks = []
     for t in plan.tables:
-        lines += [f"### {t.title}", ""]
-        if t.note:
-            lines += [t.note, ""]
+        per_task = []
         for task in plan.tasks:
-            lines += [f"{task}:", "", "| Model | SUM | MSE-D | MSE-P | ADE-P px | seeds |", "|---|---|---|---|---|---|"]
+            rows = []
             for name in t.rows:
                 m = plan.model(name)
-                recs = [r for r in by.get((task, name, m.model), []) if r.config == m.config]
-                cells = [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), _cell(recs, "ade_p"), str(len(recs))]
-                lines.append(f"| {name} | " + " | ".join(cells) + " |")
+                rows.append((name, _cells([r for r in by.get((task, name, m.model), []) if r.config == m.config]), False))
             for name in t.references:  # rows from other records of the task (e.g. geometric baselines)
                 recs = [r for (tk, n, _), rs in by.items() if tk == task and n == name for r in rs]
                 if recs:
-                    cells = [_cell(recs, "sum"), _cell(recs, "mse_d"), _cell(recs, "mse_p"), _cell(recs, "ade_p"), str(len(recs))]
-                    lines.append(f"| *{name}* (reference) | " + " | ".join(cells) + " |")
+                    rows.append((name, _cells(recs), True))
+            per_task.append((task, rows))
+        blocks.append(TableBlock(t.title, t.note, per_task))
+    return blocks
+
+
+def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
+    """Markdown lines: each table of the plan, one block per task, mean ± sd over seeds."""
+    lines: list[str] = []
+    for b in table_blocks(plan, records):
+        lines += [f"### {b.title}", ""]
+        if b.note:
+            lines += [b.note, ""]
+        for task, rows in b.tasks:
+            lines += [f"{task}:", "", "| " + " | ".join(TABLE_HEADER) + " |", "|---" * len(TABLE_HEADER) + "|"]
+            lines += [f"| {f'*{name}* (reference)' if ref else name} | " + " | ".join(cells) + " |" for name, cells, ref in rows]
             lines.append("")
     return lines
 

@@ -105,17 +105,20 @@ def paper_loss(den: torch.Tensor, fut: torch.Tensor, b: Batch) -> torch.Tensor:
     return mse_d + mse_all
 
 
-def evaluate_loss(net: nn.Module, b: Batch, t_obs: int, t_pred: int, batch_size: int, device: torch.device) -> float:
-    """The mean loss over ``b``, without gradients (dropout off)."""
+def _no_grad_batches(net: nn.Module, b: Batch, t_obs: int, t_pred: int, batch_size: int, device: torch.device):
+    """Yield ``(part, den, fut)`` over ``b`` in batches, with the net in eval mode and no gradients."""
     net.eval()
-    total, n = 0.0, 0
     with torch.no_grad():
         for i in range(0, len(b), batch_size):
             part = b.take(torch.arange(i, min(i + batch_size, len(b)))).to(device)
-            den, fut = frames(net, part, t_obs, t_pred)
-            total += float(paper_loss(den, fut, part)) * len(part)
-            n += len(part)
-    return total / max(n, 1)
+            yield (part, *frames(net, part, t_obs, t_pred))
+
+
+def evaluate_loss(net: nn.Module, b: Batch, t_obs: int, t_pred: int, batch_size: int, device: torch.device) -> float:
+    """The mean loss over ``b``, without gradients (dropout off)."""
+    total = sum(float(paper_loss(den, fut, part)) * len(part)
+                for part, den, fut in _no_grad_batches(net, b, t_obs, t_pred, batch_size, device))
+    return total / max(len(b), 1)
 
 
 def rotate_world(b: Batch, gen: torch.Generator) -> Batch:
@@ -202,12 +205,9 @@ def predict(net: nn.Module, b: Batch, t_obs: int, t_pred: int, device_name: str 
             batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Normalised (B, T_obs, 4) denoised and (B, T_pred, 4) future boxes, float64."""
     device = select_device(device_name)
-    net.to(device).eval()
+    net.to(device)
     dens, futs = [], []
-    with torch.no_grad():
-        for i in range(0, len(b), batch_size):
-            part = b.take(torch.arange(i, min(i + batch_size, len(b)))).to(device)
-            den, fut = frames(net, part, t_obs, t_pred)
-            dens.append(den.double().cpu().numpy())
-            futs.append(fut.double().cpu().numpy())
+    for _, den, fut in _no_grad_batches(net, b, t_obs, t_pred, batch_size, device):
+        dens.append(den.double().cpu().numpy())
+        futs.append(fut.double().cpu().numpy())
     return np.concatenate(dens), np.concatenate(futs)

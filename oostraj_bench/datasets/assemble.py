@@ -6,7 +6,7 @@ Importers produce :class:`SceneData` (frame times and per-agent arrays over thos
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -139,6 +139,5 @@ def add_gps_noise(scene: SceneData, gps: dict[str, Any], seed: int, scene_index:
         rng = np.random.default_rng([seed, scene_index, j])
         t = scene.t[a.frames]
         lin, near = simulate_gps(t, a.sensor, conf, rng)
-        agents.append(AgentTrack(a.agent_id, a.type, a.frames, lin, near, a.box, a.visible, a.occlusion, a.dims,
-                                 a.world if a.world is not None else a.sensor.copy(), a.imu))
+        agents.append(replace(a, sensor=lin, sensor_nearest=near, world=a.world if a.world is not None else a.sensor.copy()))
     return SceneData(scene.scene_id, scene.t, agents)

@@ -12,12 +12,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from oostraj_bench.config import require
-from oostraj_bench.datasets.assemble import AgentTrack, SceneData
+from oostraj_bench.datasets.assemble import SceneData
 
 PROTOCOLS = ("paper", "clean")
 
@@ -88,9 +88,9 @@ def cut_scene(scene: SceneData, cut: Cut) -> SceneData:
         keep = (a.frames >= cut.lo) & (a.frames < cut.hi)
         if not keep.any():
             continue
-        agents.append(AgentTrack(a.agent_id, a.type, a.frames[keep] - cut.lo, a.sensor[keep], a.sensor_nearest[keep],
-                                 a.box[keep], a.visible[keep], a.occlusion[keep], a.dims,
-                                 None if a.world is None else a.world[keep], {k: v[keep] for k, v in a.imu.items()}))
+        agents.append(replace(a, frames=a.frames[keep] - cut.lo, sensor=a.sensor[keep], sensor_nearest=a.sensor_nearest[keep],
+                              box=a.box[keep], visible=a.visible[keep], occlusion=a.occlusion[keep],
+                              world=None if a.world is None else a.world[keep], imu={k: v[keep] for k, v in a.imu.items()}))
     t = scene.t[cut.lo:cut.hi]
     return SceneData(cut.scene_id, t - t[0], agents)
 

@@ -22,7 +22,7 @@ import numpy as np
 from oostraj_bench.config import require
 from oostraj_bench.errors import GenerationError
 
-from generators.sumo_grid import RecordedTracks
+from generators.sumo_grid import MIN_STEP_S, RecordedTracks
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,8 @@ class HighwayConfig:
         require(self.vehicles_density > 0, f"{w}.vehicles_density", "a density > 0", self.vehicles_density)
         require(self.duration_s > 0, f"{w}.duration_s", "a duration > 0 s", self.duration_s)
         require(self.warmup_s >= 0, f"{w}.warmup_s", "a duration >= 0 s", self.warmup_s)
-        require(0 < self.step_s <= 0.1, f"{w}.step_s", "a step in (0, 0.1] s (>= 10 Hz)", self.step_s)
+        require(MIN_STEP_S <= self.step_s <= 0.1, f"{w}.step_s",
+                f"a step in [{MIN_STEP_S:g}, 0.1] s (10 to {1 / MIN_STEP_S:g} Hz)", self.step_s)
         require(self.vehicle_height_m > 0, f"{w}.vehicle_height_m", "a height > 0 m", self.vehicle_height_m)
 
     @property

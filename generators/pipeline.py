@@ -4,15 +4,24 @@ Each scene is an independent SUMO simulation with its own seed, so scenes of dif
 never share frames. Scenes run in worker processes (libsumo allows one simulation per process)
 and are assembled in scene order, so the dataset's bytes do not depend on the number of workers.
 The dataset directory is written atomically: a failed run leaves nothing behind.
+
+Faults: one ``generate`` at a time writes a given ``out`` (an exclusive lock beside it); worker
+processes die with the process that started them (kill -9 included), SIGTERM unwinds through
+the normal cleanup, and every temporary is named after its owner's pid, so that what a killed
+run could not remove is swept by the next one.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import shutil
+import signal
+import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,9 +37,13 @@ from oostraj_bench.errors import ConfigError, GenerationError, OostrajError
 from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig, simulate_gps, simulate_odometry
 from oostraj_bench.progress import progress_bar
 from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
-from oostraj_bench.atomic import write_bytes_atomic, write_text_atomic
+from oostraj_bench.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
 from oostraj_bench.storage import parquet_bytes, write_dataset_streaming
 from oostraj_bench.tasks import window_spec
+
+from generators.output_lock import OutputBusyError, exclusive_output, lock_path  # noqa: F401 - re-exported
+from generators.workers import (Terminated, reclaim_sigterm, received_signals, scene_temp_prefix,
+                                sigterm_unwinds, stop_pool, stop_ray, sweep_scene_temporaries, worker_init)
 
 from generators.buildings import (
     BuildingsConfig,
@@ -137,6 +150,11 @@ def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, A
         "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg), "buildings": to_dict(cfg.buildings),
         "windows": to_dict(window_spec(raw)),
     }
+
+
+def normalize_config(config: dict[str, Any]) -> dict[str, Any]:
+    """The parsed task TOML ``config`` as ``dataset.json`` stores it (every default filled in)."""
+    return normalized_config(parse_config(config), config)
 
 
 def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
@@ -288,7 +306,7 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
         if cfg.highway is not None:
             rec, ego = record_highway(cfg.highway, seed)
         else:
-            with tempfile.TemporaryDirectory(prefix=f"oostraj-{scene_id}-") as tmp:
+            with tempfile.TemporaryDirectory(prefix=scene_temp_prefix(scene_id)) as tmp:
                 files = build_scenario(cfg.sumo, seed, Path(tmp))
                 rec = record(files, cfg.sumo, seed)
     except OostrajError as exc:
@@ -316,21 +334,37 @@ def run_scene_to_work(cfg: GenerationConfig, index: int, work: Path) -> str:
     return scene_id
 
 
+def scene_finished(work: Path, scene_id: str) -> bool:
+    """Whether the work directory holds scene ``scene_id`` complete (its summary, written last, is there)."""
+    return (work / f"{scene_id}.json").is_file()
+
+
+def _scene_in_worker(cfg: GenerationConfig, index: int, work: Path) -> str:
+    """:func:`run_scene_to_work` in a pool worker: :class:`Terminated` ends the worker, not only the task."""
+    try:
+        return run_scene_to_work(cfg, index, work)
+    except Terminated as exc:
+        os._exit(int(exc.code))
+
+
 def _run_local(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, bar) -> None:
     if workers == 1:
         for i in todo:
             run_scene_to_work(cfg, i, work)
             bar.update(1)
         return
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as ex:
-        futs = [ex.submit(run_scene_to_work, cfg, i, work) for i in todo]
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
+                             initializer=worker_init, initargs=(os.getpid(),)) as ex:
         try:
+            futs = [ex.submit(_scene_in_worker, cfg, i, work) for i in todo]
             for fut in as_completed(futs):
                 fut.result()
                 bar.update(1)
-        except BaseException:
-            for f in futs:
-                f.cancel()
+        except BaseException as exc:
+            stop_pool(ex)
+            if isinstance(exc, BrokenProcessPool):
+                raise GenerationError("a worker process died (killed, or out of memory?); the finished scenes "
+                                      f"are kept in {work}: run again to resume") from None
             raise
 
 
@@ -341,21 +375,25 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, b
         raise ConfigError("--backend ray: Ray is not installed (pip install 'oostraj-bench[ray]')") from None
     started = not ray.is_initialized()
     if started:
+        ours = signal.getsignal(signal.SIGTERM)
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False,
                  _node_ip_address="127.0.0.1")
+        reclaim_sigterm(ours)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_scene_to_work)
         pending = [task.remote(cfg, i, work) for i in todo]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            try:
-                ray.get(done[0])
-            except ray.exceptions.RayTaskError as exc:
-                for ref in pending:
-                    ray.cancel(ref, force=True)
-                cause = exc.cause if isinstance(getattr(exc, "cause", None), OostrajError) else None
-                raise (cause or GenerationError(f"a Ray worker failed: {' '.join(str(exc).split())[:300]}")) from None
-            bar.update(1)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                try:
+                    ray.get(done[0])
+                except ray.exceptions.RayTaskError as exc:
+                    cause = exc.cause if isinstance(getattr(exc, "cause", None), OostrajError) else None
+                    raise (cause or GenerationError(f"a Ray worker failed: {' '.join(str(exc).split())[:300]}")) from None
+                bar.update(1)
+        except BaseException:
+            stop_ray(ray, pending)
+            raise
     finally:
         if started:
             ray.shutdown()
@@ -369,6 +407,26 @@ def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.work"
 
 
+def _open_work(out: Path, stamp: str, overwrite: bool) -> Path:
+    """The work directory of ``out`` for the config ``stamp``: kept if it is of this config (the run
+    resumes), else refused, or with ``overwrite`` removed; created (atomically) when missing."""
+    work = work_dir(out)
+    if work.exists():
+        try:
+            same = (work / "config.json").read_text() == stamp
+        except (OSError, UnicodeDecodeError):
+            same = False
+        if same:
+            return work
+        if not overwrite:
+            raise ConfigError(f"{work}: holds the scenes of another config "
+                              "(pass --overwrite to discard them, or delete it)")
+        shutil.rmtree(work)
+    with atomic_directory(work) as tmp:
+        write_text_atomic(tmp / "config.json", stamp)
+    return work
+
+
 def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool = True, overwrite: bool = False,
              backend: str = "local") -> str:
     """Generate the dataset of a synthetic task config into ``out``; return its content hash.
@@ -378,12 +436,17 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
     config, and never leaves a partial dataset at ``out``. The dataset is then written scene by
     scene (memory does not grow with the number of scenes) and the work directory removed.
 
+    One run at a time writes ``out`` (:func:`exclusive_output`; a second one is refused). SIGTERM
+    stops the run through the same cleanup as an error (workers stopped, temporaries removed,
+    finished scenes kept) and exits with status 143; workers end with this process even when it
+    is killed, and temporaries a killed run left are removed by the next one.
+
     Args:
         config: the parsed task TOML (see ``generators/configs``).
         out: the dataset directory to create (atomically).
         workers: worker processes; the result does not depend on it.
         progress: show a progress bar on stderr.
-        overwrite: replace an existing dataset at ``out``.
+        overwrite: replace an existing dataset at ``out`` (and a work directory of another config).
         backend: ``local`` (worker processes) or ``ray`` (a local Ray with ``workers`` CPUs);
             the bytes do not depend on it.
     """
@@ -393,21 +456,33 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
     if backend not in BACKENDS:
         raise ConfigError(f"--backend: expected one of {tuple(BACKENDS)}, got {backend!r}")
+    with sigterm_unwinds(), exclusive_output(out):
+        try:
+            return _generate_locked(cfg, config, out, workers, progress, overwrite, backend)
+        except SystemExit as exc:
+            if not isinstance(exc, Terminated) and not received_signals:
+                raise
+            signum = exc.signum if isinstance(exc, Terminated) else received_signals[-1]
+            print(f"oostraj: generate stopped by signal {signum}; finished scenes are kept in "
+                  f"{work_dir(out)} (run again to resume)", file=sys.stderr)
+            raise Terminated(signum) from None
+        finally:
+            sweep_scene_temporaries()
+
+
+def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, workers: int, progress: bool,
+                     overwrite: bool, backend: str) -> str:
+    """:func:`generate` once ``out`` is locked."""
+    sweep_scene_temporaries()
+    for target in (out, work_dir(out)):   # what writers of them killed mid-way left
+        sweep_stale(target)
     if out.exists() and not overwrite:
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
     full = normalized_config(cfg, config)
-    work = work_dir(out)
-    stamp = json.dumps(full, sort_keys=True)
-    if work.exists():
-        prev = work / "config.json"
-        if not prev.is_file() or prev.read_text() != stamp:
-            raise ConfigError(f"{work}: holds the scenes of another config (delete it to start afresh)")
-    else:
-        work.mkdir(parents=True)
-        write_text_atomic(work / "config.json", stamp)
+    work = _open_work(out, json.dumps(full, sort_keys=True), overwrite)
     n = cfg.task.n_scenes
     scene_ids = [f"s{i:04d}" for i in range(n)]
-    todo = [i for i, sid in enumerate(scene_ids) if not (work / f"{sid}.json").is_file()]
+    todo = [i for i, sid in enumerate(scene_ids) if not scene_finished(work, sid)]
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
     bar.update(n - len(todo))
     try:

@@ -49,6 +49,10 @@ __all__ = [
 # Seconds any one external tool may run before it counts as failed.
 _TOOL_TIMEOUT_S = 600.0
 
+# The shortest step (= frame period) accepted: 100 Hz. Shorter ones only multiply the bytes
+# (``step_s = 0.002`` wrote 159 MB for one scene) without adding motion to the tracks.
+MIN_STEP_S = 0.01
+
 # ---------------------------------------------------------------------------------------------
 # Configuration
 # ---------------------------------------------------------------------------------------------
@@ -64,6 +68,17 @@ def _is_real(v: Any) -> bool:
         and not isinstance(v, (bool, np.bool_))
         and math.isfinite(float(v))
     )
+
+
+def _check_step(step: Any, fail: Any) -> None:
+    """``step_s`` must be in [MIN_STEP_S, 1] s and a whole number of milliseconds: SUMO counts time
+    in 1 ms steps, so another step would run at a rounded length while its frames are labelled
+    with the unrounded one."""
+    if not _is_real(step) or not (MIN_STEP_S <= float(step) <= 1.0):
+        fail("step_s", f"a step in [{MIN_STEP_S:g}, 1] seconds (at most {1 / MIN_STEP_S:g} frames per second)")
+    ms = float(step) * 1000.0
+    if abs(ms - round(ms)) > 1e-9 * ms:
+        fail("step_s", "a whole number of milliseconds, such as 0.1 or 0.025 (SUMO counts time in 1 ms)")
 
 
 def _check_fields(values: Mapping[str, Any], where: str) -> dict[str, Any]:
@@ -105,7 +120,8 @@ def _check_fields(values: Mapping[str, Any], where: str) -> dict[str, Any]:
     int_field("lanes", 1, 4)
     real_field("duration_s", 0.0, 86400.0, True, "seconds")
     real_field("warmup_s", 0.0, 86400.0, False, "seconds")
-    real_field("step_s", 0.0, 1.0, True, "seconds")
+    _check_step(values["step_s"], fail)
+    out["step_s"] = float(values["step_s"])
     real_field("pedestrian_period_s", 0.0, 3600.0, True, "seconds")
     real_field("vehicle_period_s", 0.0, 3600.0, True, "seconds")
 
@@ -130,7 +146,8 @@ class SumoGridConfig:
         duration_s: recorded simulated time in seconds (a multiple of ``step_s``).
         warmup_s: seconds simulated before recording starts, so the network is populated
             (a multiple of ``step_s``; may be 0).
-        step_s: SUMO step length in seconds, which is also the frame period (0 < step_s <= 1).
+        step_s: SUMO step length in seconds, which is also the frame period: a whole number of
+            milliseconds in [0.01, 1] (at most 100 Hz).
         pedestrian_period_s: ``randomTrips.py -p`` for persons: mean seconds between two
             pedestrian departures (smaller = more pedestrians).
         vehicle_period_s: ``randomTrips.py -p`` for vehicles: mean seconds between two vehicle

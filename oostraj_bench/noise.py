@@ -15,6 +15,7 @@ drifts with time instead of staying bounded as GPS error does.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -22,6 +23,15 @@ import numpy as np
 from scipy.signal import lfilter
 
 from oostraj_bench.config import require
+
+
+def _number(ok: bool, value: float, where: str, expected: str) -> None:
+    """Require a finite ``value`` for which ``ok`` holds (inf and nan are refused whatever the range)."""
+    try:
+        finite = not isinstance(value, bool) and math.isfinite(float(value))
+    except (TypeError, ValueError):
+        finite = False
+    require(finite and ok, where, f"a finite {expected}", value)
 
 
 @dataclass(frozen=True)
@@ -46,15 +56,15 @@ class GpsNoiseConfig:
 
     def __post_init__(self) -> None:
         w = "noise.gps"
-        require(self.rate_hz > 0, f"{w}.rate_hz", "a rate > 0 Hz", self.rate_hz)
-        require(self.sigma_white_m >= 0, f"{w}.sigma_white_m", "a sigma >= 0 m", self.sigma_white_m)
-        require(self.sigma_bias_m >= 0, f"{w}.sigma_bias_m", "a sigma >= 0 m", self.sigma_bias_m)
-        require(self.tau_bias_s > 0, f"{w}.tau_bias_s", "a correlation time > 0 s", self.tau_bias_s)
-        require(0 <= self.outlier_prob < 1, f"{w}.outlier_prob", "a probability in [0, 1)", self.outlier_prob)
-        require(self.outlier_sigma_m >= 0, f"{w}.outlier_sigma_m", "a sigma >= 0 m", self.outlier_sigma_m)
-        require(0 <= self.dropout_prob < 1, f"{w}.dropout_prob", "a probability in [0, 1)", self.dropout_prob)
-        require(self.multipath_near_m >= 0, f"{w}.multipath_near_m", "a distance >= 0 m", self.multipath_near_m)
-        require(self.multipath_factor >= 1, f"{w}.multipath_factor", "a factor >= 1", self.multipath_factor)
+        _number(self.rate_hz > 0, self.rate_hz, f"{w}.rate_hz", "rate > 0 Hz")
+        _number(self.sigma_white_m >= 0, self.sigma_white_m, f"{w}.sigma_white_m", "sigma >= 0 m")
+        _number(self.sigma_bias_m >= 0, self.sigma_bias_m, f"{w}.sigma_bias_m", "sigma >= 0 m")
+        _number(self.tau_bias_s > 0, self.tau_bias_s, f"{w}.tau_bias_s", "correlation time > 0 s")
+        _number(0 <= self.outlier_prob < 1, self.outlier_prob, f"{w}.outlier_prob", "probability in [0, 1)")
+        _number(self.outlier_sigma_m >= 0, self.outlier_sigma_m, f"{w}.outlier_sigma_m", "sigma >= 0 m")
+        _number(0 <= self.dropout_prob < 1, self.dropout_prob, f"{w}.dropout_prob", "probability in [0, 1)")
+        _number(self.multipath_near_m >= 0, self.multipath_near_m, f"{w}.multipath_near_m", "distance >= 0 m")
+        _number(self.multipath_factor >= 1, self.multipath_factor, f"{w}.multipath_factor", "factor >= 1")
 
     @property
     def stationary_sigma_m(self) -> float:
@@ -159,7 +169,7 @@ class OdometryNoiseConfig:
         w = "noise.odometry"
         for name in ("sigma_speed_frac", "sigma_scale_frac", "sigma_heading_rad", "sigma_gyro_bias_rad_s"):
             v = getattr(self, name)
-            require(v >= 0, f"{w}.{name}", "a sigma >= 0", v)
+            _number(v >= 0, v, f"{w}.{name}", "sigma >= 0")
 
 
 def simulate_odometry(

@@ -30,3 +30,7 @@ class TaskError(OostrajError):
 
 class GenerationError(OostrajError):
     """A simulator failed while generating a scene."""
+
+
+class ScoringError(OostrajError):
+    """A prediction could not be scored over every window (a non-finite metric)."""

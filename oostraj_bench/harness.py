@@ -21,12 +21,12 @@ import numpy as np
 from oostraj_bench import __version__
 from oostraj_bench.atomic import atomic_directory
 from oostraj_bench.checkpoint import CheckpointMeta, check_for_task, read_meta, supports_checkpoints, write_meta
-from oostraj_bench.errors import DataError, TaskError
-from oostraj_bench.protocol import instantiate, load_model_class, validate_prediction
+from oostraj_bench.errors import DataError, ScoringError, TaskError
+from oostraj_bench.protocol import call_model, instantiate, load_model_class, validate_prediction
 from oostraj_bench.results import ResultRecord, write_record
 from oostraj_bench.scoring import score
 from oostraj_bench.storage import Dataset, read_dataset
-from oostraj_bench.tasks import Registry, cached_dataset, default_registry, window_spec
+from oostraj_bench.tasks import Registry, cached_dataset, check_official, config_hash, default_registry, window_spec
 from oostraj_bench.windows import Inputs, WindowSet, build_windows
 
 
@@ -41,20 +41,28 @@ class TaskData:
     test: WindowSet
 
 
-def load_task(task_id: str, data: str | Path | None = None, workers: int = 1, progress: bool = True,
+def load_task(task_id: str | None, data: str | Path | None = None, workers: int = 1, progress: bool = True,
               registry: Registry | None = None) -> TaskData:
     """The task's data (from ``data`` if given, else the cache) cut into train/val/test windows.
 
     The window spec and the target-selection seed are read from the dataset's own stored config
-    (``dataset.json``), so a dataset is self-describing and its windows are fixed by its data.
+    (``dataset.json``), so a dataset is self-describing and its windows are fixed by its data. With
+    ``data``, ``task_id`` may be None (the dataset names its task) or a task that is not
+    registered (a custom task); a dataset named like a registered task must hold that task's
+    config (:func:`~oostraj_bench.tasks.check_official`).
     """
     reg = registry or default_registry()
-    reg.get(task_id)
     if data is not None:
         ds = read_dataset(data)
-        if ds.meta.name != task_id:
+        if task_id is None:
+            task_id = ds.meta.name
+        elif ds.meta.name != task_id:
             raise TaskError(f"{data}: dataset is for task {ds.meta.name!r}, not {task_id!r}")
+        check_official(task_id, ds.meta.config, f"{data}/dataset.json", reg, stored=True)
     else:
+        if task_id is None:
+            raise TaskError("give --task TASK, or --data DIR of a dataset (it names its task)")
+        reg.get(task_id)
         ds = cached_dataset(task_id, workers=workers, progress=progress, registry=reg)
     wspec = window_spec(ds.meta.config, "dataset.json: config.windows")
     seed = ds.meta.config.get("task", {}).get("seed", 0)
@@ -105,7 +113,7 @@ def fit_model(task: TaskData, model_spec: str, config: dict[str, Any] | None = N
     cls = load_model_class(model_spec)
     model = instantiate(cls, dict(config or {}), seed, model_spec)
     val = task.val if len(task.val) else None
-    _, fit_wall, fit_cpu = _timed(model.fit, task.train, val)
+    _, fit_wall, fit_cpu = _timed(call_model, model_spec, "fit", model.fit, task.train, val)
     return model, {"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu}
 
 
@@ -118,7 +126,7 @@ def train(task: TaskData, model_spec: str, out: str | Path, config: dict[str, An
     meta = CheckpointMeta(model_spec, config, int(seed), task.task, task.dataset.meta.content_hash, timing)
     try:
         with atomic_directory(out, overwrite=overwrite) as tmp:
-            model.save(tmp)
+            call_model(model_spec, "save", model.save, tmp)
             write_meta(tmp, meta)
     except FileExistsError:
         raise TaskError(f"{out}: already exists (use --overwrite to replace it)") from None
@@ -136,7 +144,7 @@ def load_checkpoint(task: TaskData, directory: str | Path, model_spec: str | Non
     cls = load_model_class(meta.model)
     model = instantiate(cls, dict(meta.config), meta.seed, meta.model)
     supports_checkpoints(model, meta.model)
-    model.load(Path(directory))
+    call_model(meta.model, "load", model.load, Path(directory))
     return model, meta
 
 
@@ -165,7 +173,7 @@ def evaluate(
         config = dict(config or {})
         model, timing = fit_model(task, model_spec, config, seed)
     inputs = read_only(task.test.inputs)
-    raw, pred_wall, pred_cpu = _timed(model.predict, inputs)
+    raw, pred_wall, pred_cpu = _timed(call_model, model_spec, "predict", model.predict, inputs)
     pred = validate_prediction(raw, task.test.inputs, model_spec)
     timing.update(predict_wall_s=pred_wall, predict_cpu_s=pred_cpu)
     return _record(task, pred, model_spec, name or model_spec.split(":")[1], config, seed, timing, n_boot, reference)
@@ -203,7 +211,10 @@ def _record(task: TaskData, pred, model_spec: str, name: str, config: dict[str, 
 
     result = score(pred, task.test.inputs, task.test.truth, n_boot=n_boot, seed=seed)
     t = task.test
+    if result["metrics"]["sum"]["n_windows"] != len(t):
+        raise ScoringError(f"task {task.task!r}: {result['metrics']['sum']['n_windows']} of {len(t)} test windows scored")
     extra = {"image_size": list(t.inputs.image_size),
+             "task_config_hash": config_hash(task.dataset.meta.config)[:12],
              "examples": example_payload(pred.denoised_box, pred.future_box, pred.future_prob, t.inputs, t.truth)}
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(

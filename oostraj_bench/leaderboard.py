@@ -32,12 +32,17 @@ COLUMNS = (
 
 @dataclass
 class Row:
-    """One model on one task: its records over seeds, aggregated."""
+    """One model with one config on one task's data: its records over seeds, aggregated."""
 
     name: str
     model: str
     reference: bool
     records: list[ResultRecord]
+    config_hash: str = ""
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        self.label = self.label or self.name
 
     def value(self, metric: str) -> tuple[float, float, float]:
         """(mean, lo, hi): the interval for one seed, the min..max over seeds for several."""
@@ -51,17 +56,56 @@ class Row:
         return float(means.mean()), float(means.min()), float(means.max())
 
 
-def group_rows(records: list[ResultRecord]) -> dict[str, list[Row]]:
-    """Records grouped by task, then by (name, model); rows sorted by SUM."""
-    by: dict[str, dict[tuple[str, str], list[ResultRecord]]] = defaultdict(lambda: defaultdict(list))
+@dataclass
+class Board:
+    """One table of the board: the rows of one task on one data hash."""
+
+    task: str
+    task_hash: str
+    rows: list[Row]
+    several: bool = False  # the task has records on other data hashes too
+
+    @property
+    def title(self) -> str:
+        return f"{self.task} (data {self.task_hash[:12]})" if self.several else self.task
+
+    @property
+    def stem(self) -> str:
+        """The file-name stem of this table's figures (a slug: task names are checked on read)."""
+        return f"{self.task}-{self.task_hash[:12]}" if self.several else self.task
+
+
+def group_rows(records: list[ResultRecord]) -> list[Board]:
+    """Records grouped by (task, data hash) into tables, then by (name, model, config hash) into
+    rows; rows sorted by SUM. Records of different data never share a table or a row, and one
+    model run with two configs gives two rows (labelled with their config hash)."""
+    by: dict[tuple[str, str], dict[tuple[str, str, str], list[ResultRecord]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
-        by[r.task][(r.name, r.model)].append(r)
-    out = {}
-    for task in sorted(by):
-        rows = [Row(n, m, any(x.reference for x in rs), sorted(rs, key=lambda x: x.seed)) for (n, m), rs in by[task].items()]
-        rows.sort(key=lambda row: (np.nan_to_num(row.value("sum")[0], nan=np.inf), row.name))
-        out[task] = rows
+        by[(r.task, r.task_hash)][(r.name, r.model, r.config_hash())].append(r)
+    per_task = defaultdict(int)
+    for task, _ in by:
+        per_task[task] += 1
+    out = []
+    for (task, h) in sorted(by):
+        groups = by[(task, h)]
+        n_cfg = defaultdict(int)
+        for (n, m, _) in groups:
+            n_cfg[(n, m)] += 1
+        rows = [Row(n, m, any(x.reference for x in rs), sorted(rs, key=lambda x: x.seed), c,
+                    f"{n} [config {c}]" if n_cfg[(n, m)] > 1 else n)
+                for (n, m, c), rs in groups.items()]
+        rows.sort(key=lambda row: (np.nan_to_num(row.value("sum")[0], nan=np.inf), row.label))
+        out.append(Board(task, h, rows, per_task[task] > 1))
     return out
+
+
+def md_escape(text: str) -> str:
+    """``text`` safe inside a Markdown table cell: HTML-escaped (no raw tags), ``|`` and
+    backticks escaped, line breaks removed."""
+    from html import escape
+
+    t = escape(str(text), quote=False).replace("|", "\\|").replace("`", "\\`")
+    return " ".join(t.split())
 
 
 #: Strata shown on the board (all are in the records).
@@ -82,7 +126,7 @@ def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]
         for kind, lab in cols:
             e = strata.get(kind, {}).get(lab, {}).get("sum")
             cells.append("n/a" if e is None else f"{e['mean']:.2f} ({e['n_windows']})")
-        body.append((row.name, cells))
+        body.append((row.label, cells))
     return [f"{k}={v}" for k, v in cols], body
 
 
@@ -132,7 +176,7 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
         if y.size == 0:
             continue
         x = np.arange(1, y.size + 1) * float(curves.get("dt", 0.1))
-        ax.plot(x, y, label=row.name, linestyle="--" if row.reference else "-")
+        ax.plot(x, y, label=row.label, linestyle="--" if row.reference else "-")
     ax.set_xlabel("prediction horizon (s)")
     ax.set_ylabel("box-centre error (px)")
     ax.set_title(f"{task}: future error by horizon (test windows)")
@@ -142,8 +186,9 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
     return save_figure_atomic(fig, path)
 
 
-def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int = 3) -> Path | None:
-    """The example-trajectory figure of a task: the reference rows and the ``n_models`` best others."""
+def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int = 3, stem: str | None = None) -> Path | None:
+    """The example-trajectory figure of a task (``{figures}/{stem}-examples.png``, ``stem`` default
+    ``task``): the reference rows and the ``n_models`` best others."""
     from oostraj_bench.examples import examples_figure
 
     chosen = [r for r in rows if r.reference] + [r for r in rows if not r.reference][:n_models]
@@ -151,8 +196,8 @@ def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int 
     if not chosen:
         return None
     size = chosen[0].records[0].extra.get("image_size")
-    return examples_figure(task, [(r.name, r.records[0].extra["examples"]) for r in chosen],
-                           tuple(size) if size else None, Path(figures) / f"{task}-examples.png")
+    return examples_figure(task, [(r.label, r.records[0].extra["examples"]) for r in chosen],
+                           tuple(size) if size else None, Path(figures) / f"{stem or task}-examples.png")
 
 
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
@@ -168,27 +213,28 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
              "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps). `MSE-P future`",
              "scores the future alone; ADE/FDE are box-centre distances in pixels. Brackets: 95% scene-level",
              "bootstrap interval (one seed) or min..max over seeds (several).", ""]
-    for task, rows in group_rows(records).items():
-        hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
+    for board in group_rows(records):
+        task, rows = board.title, board.rows
         n_test = rows[0].records[0].n_windows.get("test", 0)
-        lines += [f"## {task}", "", f"Data hash `{', '.join(hashes)}`, {n_test} test windows.", ""]
+        lines += [f"## {task}", "", f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
         lines.append("| Model | Seeds | " + " | ".join(h for _, h in COLUMNS) + " |")
         lines.append("|---|---|" + "---|" * len(COLUMNS))
         for row, row_cells in zip(rows, board_cells(rows)):
             cells = [f"**{text}**" if best else text for _, text, best in row_cells]
-            label = f"{row.name} (reference, not a submission)" if row.reference else row.name
-            lines.append(f"| {label} `{row.model}` | {len(row.records)} | " + " | ".join(cells) + " |")
+            label = f"{row.label} (reference, not a submission)" if row.reference else row.label
+            lines.append(f"| {md_escape(label)} <code>{md_escape(row.model)}</code> | {len(row.records)} | "
+                         + " | ".join(cells) + " |")
         lines.append("")
         head, body = strata_table(rows)
         if head:
             lines += ["SUM by stratum (windows in brackets):", "",
                       "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
-            lines += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in body]
+            lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
             lines.append("")
         if figures is not None:
-            png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
+            png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
             lines += [f"![{task}: future error by horizon]({png.name})", ""]
-            ex = examples_png(task, rows, figures)
+            ex = examples_png(task, rows, figures, stem=board.stem)
             if ex is not None:
                 lines += [f"![{task}: example trajectories]({ex.name})", ""]
     if plan is not None and plan.tables:
@@ -197,7 +243,7 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
         lines += ["## The paper's tables", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
         lines += render_tables(plan, records)
     if problems:
-        lines += ["## Skipped records", ""] + [f"- {p}" for p in problems] + [""]
+        lines += ["## Skipped records", ""] + [f"- {md_escape(p)}" for p in problems] + [""]
     return "\n".join(lines)
 
 
@@ -257,16 +303,16 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
              "<p>Rendered from the result records alone. Lower is better except IoU. SUM, MSE-D and MSE-P are the "
              "paper's metrics as the released code computes them (mean squared pixel error / 2048). Brackets: 95% "
              "scene-level bootstrap interval (one seed) or min..max over seeds. Click a header to sort.</p>"]
-    for task, rows in group_rows(records).items():
+    for board in group_rows(records):
+        task, rows = board.title, board.rows
         n_test = rows[0].records[0].n_windows.get("test", 0)
-        hashes = sorted({r.task_hash[:12] for row in rows for r in row.records})
-        parts.append(f"<h2 id='{escape(task)}'>{escape(task)}</h2><p>Data hash <code>{escape(', '.join(hashes))}</code>, "
-                     f"{n_test} test windows.</p>")
+        parts.append(f"<h2 id='{escape(board.stem)}'>{escape(task)}</h2><p>Data hash <code>{escape(board.task_hash[:12])}"
+                     f"</code>, {n_test} test windows.</p>")
         parts.append("<table class='board'><thead><tr><th>Model</th><th>Seeds</th>"
                      + "".join(f"<th>{escape(h)}</th>" for _, h in COLUMNS) + "</tr></thead><tbody>")
         for row, row_cells in zip(rows, board_cells(rows)):
-            label = f"{row.name} (reference, not a submission)" if row.reference else row.name
-            cells = [f"<td class='name' data-v='{escape(row.name)}'>{escape(label)} <code>{escape(row.model)}</code></td>",
+            label = f"{row.label} (reference, not a submission)" if row.reference else row.label
+            cells = [f"<td class='name' data-v='{escape(row.label)}'>{escape(label)} <code>{escape(row.model)}</code></td>",
                      f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
             cells += [f"<td{BEST_ATTR if best else ''} data-v='{v:.6g}'>{escape(text)}</td>"
                       for v, text, best in row_cells]
@@ -281,9 +327,9 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
                              + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
             parts.append("</tbody></table>")
         if figures is not None:
-            png = horizon_figure(task, rows, Path(figures) / f"{task}-horizon.png")
+            png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
             parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(task)}: future error by horizon'></p>")
-            ex = examples_png(task, rows, figures)
+            ex = examples_png(task, rows, figures, stem=board.stem)
             if ex is not None:
                 parts.append("<h3>Example trajectories</h3><p>Green: true boxes (solid observed, dashed future); "
                              "grey: the sensor track seen through the true camera; blue: denoised; red: predicted."

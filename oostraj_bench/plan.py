@@ -148,29 +148,41 @@ def _cells(recs: list[ResultRecord]) -> list[str]:
 
 
 def table_blocks(plan: Plan, records: list[ResultRecord]) -> list[TableBlock]:
-    """Every table of the plan, filled from ``records`` (mean ± sd over seeds)."""
-    by: dict[tuple[str, str, str], list[ResultRecord]] = {}
+    """Every table of the plan, filled from ``records`` (mean ± sd over seeds).
+
+    Records of different data (task hashes) never share a table: a task with records on several
+    hashes gets one block per hash, labelled with it.
+    """
+    by: dict[tuple[str, str, str, str], list[ResultRecord]] = {}
+    hashes: dict[str, list[str]] = {}
     for r in records:
-        by.setdefault((r.task, r.name, r.model), []).append(r)
+        by.setdefault((r.task, r.task_hash, r.name, r.model), []).append(r)
+        if r.task_hash not in hashes.setdefault(r.task, []):
+            hashes[r.task].append(r.task_hash)
     blocks = []
     for t in plan.tables:
         per_task = []
         for task in plan.tasks:
-            rows = []
-            for name in t.rows:
-                m = plan.model(name)
-                rows.append((name, _cells([r for r in by.get((task, name, m.model), []) if r.config == m.config]), False))
-            for name in t.references:  # rows from other records of the task (e.g. geometric baselines)
-                recs = [r for (tk, n, _), rs in by.items() if tk == task and n == name for r in rs]
-                if recs:
-                    rows.append((name, _cells(recs), True))
-            per_task.append((task, rows))
+            for h in sorted(hashes.get(task, [""])):
+                rows = []
+                for name in t.rows:
+                    m = plan.model(name)
+                    recs = [r for r in by.get((task, h, name, m.model), []) if r.config == m.config]
+                    rows.append((name, _cells(recs), False))
+                for name in t.references:  # rows from other records of the task (e.g. geometric baselines)
+                    recs = [r for (tk, hh, n, _), rs in by.items() if tk == task and hh == h and n == name for r in rs]
+                    if recs:
+                        rows.append((name, _cells(recs), True))
+                label = task if len(hashes.get(task, [])) <= 1 else f"{task} (data {h[:12]})"
+                per_task.append((label, rows))
         blocks.append(TableBlock(t.title, t.note, per_task))
     return blocks
 
 
 def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
     """Markdown lines: each table of the plan, one block per task, mean ± sd over seeds."""
+    from oostraj_bench.leaderboard import md_escape
+
     lines: list[str] = []
     for b in table_blocks(plan, records):
         lines += [f"### {b.title}", ""]
@@ -178,7 +190,8 @@ def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
             lines += [b.note, ""]
         for task, rows in b.tasks:
             lines += [f"{task}:", "", "| " + " | ".join(TABLE_HEADER) + " |", "|---" * len(TABLE_HEADER) + "|"]
-            lines += [f"| {f'*{name}* (reference)' if ref else name} | " + " | ".join(cells) + " |" for name, cells, ref in rows]
+            lines += [f"| {f'*{md_escape(name)}* (reference)' if ref else md_escape(name)} | " + " | ".join(cells) + " |"
+                      for name, cells, ref in rows]
             lines.append("")
     return lines
 
@@ -214,7 +227,7 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
             if only and m.name not in only:
                 continue
             for seed in plan.seeds:
-                path = Path(results) / record_filename(task_id, m.name, m.config, seed)
+                path = Path(results) / record_filename(task_id, m.name, m.config, seed, task.dataset.meta.content_hash)
                 if path.exists():
                     try:
                         if read_record(path).task_hash == task.dataset.meta.content_hash:

@@ -1,4 +1,4 @@
-"""Result records: one JSON file per (task, model, config, seed), written atomically.
+"""Result records: one JSON file per (task, data hash, model, config, seed), written atomically.
 
 The leaderboard is rendered from these records alone.
 """
@@ -15,6 +15,7 @@ from typing import Any
 
 from oostraj_bench.atomic import write_text_atomic
 from oostraj_bench.errors import DataError
+from oostraj_bench.names import check_task_name, slugify
 
 RECORD_VERSION = 1
 
@@ -41,15 +42,26 @@ class ResultRecord:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def filename(self) -> str:
-        """``{task}__{name}__{config digest}__seed{seed}.json`` (safe characters only)."""
-        return record_filename(self.task, self.name, self.config, self.seed)
+        """``{task}__{name}__{config digest}__{data hash}__seed{seed}.json`` (safe characters only)."""
+        return record_filename(self.task, self.name, self.config, self.seed, self.task_hash)
+
+    def config_hash(self) -> str:
+        """The first 8 hex digits of the sha256 of the model config's canonical JSON."""
+        return config_digest(self.config)
 
 
-def record_filename(task: str, name: str, config: dict[str, Any], seed: int) -> str:
-    """The file name of the record of (task, name, config, seed)."""
-    digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:8]
-    slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{task}__{name}__{digest}__seed{seed}")
-    return slug + ".json"
+def config_digest(config: dict[str, Any]) -> str:
+    """8 hex digits identifying a model config (canonical JSON, sorted keys)."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def record_filename(task: str, name: str, config: dict[str, Any], seed: int, task_hash: str) -> str:
+    """The file name of the record of (task, name, config, seed) on the data ``task_hash``.
+
+    The data hash is in the name, so that a record for other data never overwrites this one.
+    """
+    check_task_name(task, "record: task")
+    return f"{task}__{slugify(name)}__{config_digest(config)}__{slugify(task_hash[:12])}__seed{int(seed)}.json"
 
 
 _NUMBER_LIST = re.compile(r"\[[-0-9.eEinfaNIy,\s]*\]")
@@ -82,11 +94,44 @@ def read_record(path: str | Path) -> ResultRecord:
         rec = ResultRecord(**raw)
         if rec.record_version != RECORD_VERSION:
             raise ValueError(f"record_version {rec.record_version!r}, expected {RECORD_VERSION}")
-        if not isinstance(rec.score, dict) or "metrics" not in rec.score:
-            raise ValueError("score.metrics missing")
+        check_record(rec)
         return rec
-    except (OSError, ValueError, TypeError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError, TypeError, UnicodeDecodeError, DataError) as exc:
         raise DataError(f"{p}: not a valid result record ({exc})") from None
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_record(rec: ResultRecord) -> None:
+    """Raise ``ValueError`` naming the first field of ``rec`` a board cannot use as it is."""
+    check_task_name(rec.task, "task")
+    for key in ("task_hash", "model", "name"):
+        if not isinstance(getattr(rec, key), str) or not getattr(rec, key):
+            raise ValueError(f"{key}: expected a non-empty string")
+    if not re.fullmatch(r"[0-9a-f]{12,64}", rec.task_hash):
+        raise ValueError(f"task_hash: expected hex digits, got {rec.task_hash[:20]!r}")
+    if not isinstance(rec.seed, int) or isinstance(rec.seed, bool):
+        raise ValueError(f"seed: expected an integer, got {rec.seed!r}")
+    if not isinstance(rec.config, dict):
+        raise ValueError("config: expected an object")
+    if not isinstance(rec.score, dict) or not isinstance(rec.score.get("metrics"), dict):
+        raise ValueError("score.metrics missing")
+    if "sum" not in rec.score["metrics"]:
+        raise ValueError("score.metrics.sum missing")
+    for name, est in rec.score["metrics"].items():
+        if not isinstance(est, dict) or not all(_number(est.get(k)) for k in ("mean", "lo", "hi")):
+            raise ValueError(f"score.metrics.{name}: expected numbers mean, lo, hi")
+    if not isinstance(rec.n_windows, dict) or not all(_number(v) for v in rec.n_windows.values()):
+        raise ValueError("n_windows: expected numbers")
+    for kind, labels in (rec.score.get("strata") or {}).items():
+        if not isinstance(labels, dict):
+            raise ValueError(f"score.strata.{kind}: expected an object")
+        for lab, ests in labels.items():
+            if not isinstance(ests, dict) or not all(isinstance(e, dict) and _number(e.get("mean")) and
+                                                     _number(e.get("n_windows")) for e in ests.values()):
+                raise ValueError(f"score.strata.{kind}.{lab}: expected estimates with numbers")
 
 
 def read_records(directory: str | Path) -> tuple[list[ResultRecord], list[str]]:

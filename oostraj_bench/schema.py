@@ -77,7 +77,9 @@ class DatasetMeta:
 
     ``splits`` maps ``train``/``val``/``test`` to lists of scene ids; ``config`` is the full
     generator or import config and ``noise`` the sensor-noise config, both as plain dicts.
-    ``content_hash`` is the sha256 over the Parquet files' bytes, filled in on write.
+    ``content_hash`` is the dataset's identity (:mod:`oostraj_bench.identity`): the sha256 over
+    the Parquet files' digest ``data_hash`` and the task-defining metadata; both are filled in on
+    write.
     """
 
     name: str
@@ -92,9 +94,12 @@ class DatasetMeta:
     schema_version: int = SCHEMA_VERSION
     content_hash: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    data_hash: str = ""
 
     def validate(self, where: str = "dataset.json") -> None:
         """Raise :class:`DataError` naming the field that violates the schema."""
+        from oostraj_bench.names import check_scene_id, check_task_name
+
         if self.schema_version != SCHEMA_VERSION:
             raise DataError(f"{where}: schema_version: expected {SCHEMA_VERSION}, got {self.schema_version!r}")
         if self.source not in SOURCES:
@@ -103,11 +108,13 @@ class DatasetMeta:
             raise DataError(f"{where}: camera_mode: expected one of {CAMERA_MODES}, got {self.camera_mode!r}")
         if not (isinstance(self.hz, (int, float)) and self.hz > 0):
             raise DataError(f"{where}: hz: expected a rate > 0, got {self.hz!r}")
-        if set(self.splits) != set(SPLITS):
+        check_task_name(self.name, f"{where}: name")
+        if not isinstance(self.splits, dict) or set(self.splits) != set(SPLITS):
             raise DataError(f"{where}: splits: expected keys {SPLITS}, got {sorted(self.splits)}")
         seen: dict[str, str] = {}
         for split, ids in self.splits.items():
             for sid in ids:
+                check_scene_id(sid, f"{where}: splits.{split}")
                 if sid in seen:
                     raise DataError(f"{where}: splits: scene {sid!r} is in both {seen[sid]!r} and {split!r}")
                 seen[sid] = split

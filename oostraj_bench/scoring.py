@@ -13,6 +13,7 @@ import numpy as np
 
 from oostraj_bench import metrics as M
 from oostraj_bench.bootstrap import cluster_bootstrap
+from oostraj_bench.errors import ScoringError
 from oostraj_bench.protocol import Prediction
 from oostraj_bench.windows import Inputs, Truth
 
@@ -58,8 +59,25 @@ def per_window(pred: Prediction, truth: Truth) -> dict[str, np.ndarray]:
     return out
 
 
+#: Metrics that may be NaN for a window (the truth they need is unknown there).
+MAY_BE_UNKNOWN = frozenset({"world_ade_d"})
+
+
+def check_finite(pw: dict[str, np.ndarray], inputs: Inputs) -> None:
+    """Every window counts: refuse a per-window metric that is not finite (an overflow, a NaN),
+    except in :data:`MAY_BE_UNKNOWN`, naming the first window."""
+    for name, v in pw.items():
+        if name in MAY_BE_UNKNOWN:
+            continue
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ScoringError(f"metric {name} is not finite for {int(bad.sum())} of {len(v)} windows (first: window "
+                               f"{i}, {inputs.window_id[i]}): every window must count")
+
+
 def noise_level(noise_rms: np.ndarray) -> np.ndarray:
-    """(B,) labels ``low``/``mid``/``high``/``unknown`` of sensor RMS error (B,) metres."""
+    """(B,) labels ``<2m``/``2-4m``/``>=4m`` (:data:`NOISE_BINS_M`) or ``unknown`` of sensor RMS error (B,) metres."""
     lo, hi = NOISE_BINS_M
     lab = np.where(noise_rms < lo, f"<{lo:g}m", np.where(noise_rms < hi, f"{lo:g}-{hi:g}m", f">={hi:g}m"))
     return np.where(np.isfinite(noise_rms), lab, "unknown").astype(object)
@@ -88,7 +106,9 @@ def score(
     "strata": {kind: {label: {name: estimate}}}, "curves": {...}}`` where an estimate is
     ``{"mean", "lo", "hi", "n_windows", "n_scenes"}``.
     """
-    pw = per_window(pred, truth)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below, naming the window
+        pw = per_window(pred, truth)
+    check_finite(pw, inputs)
     names = list(pw)
     values = np.stack([pw[n] for n in names], axis=1)
     clusters = inputs.scene_id
@@ -108,6 +128,9 @@ def score(
         "future_center_px": M.horizon_curve(fut, truth.box_future).tolist() if B else [],
         "denoised_center_px": M.horizon_curve(pred.denoised_box, truth.box_obs).tolist() if B else [],
     }
+    for n, e in zip(names, headline):
+        if n not in MAY_BE_UNKNOWN and (e.n_windows != B or not np.isfinite(e.mean)):
+            raise ScoringError(f"metric {n}: {e.n_windows} of {B} windows scored, mean {e.mean!r}")
     return {
         "n_windows": B,
         "n_scenes": int(len(set(inputs.scene_id.tolist()))),

@@ -1,8 +1,11 @@
 """Reading and writing datasets on disk: Parquet tables + ``dataset.json``, atomically.
 
-``content_hash`` is the sha256 over the bytes of ``agents.parquet``, ``tracks.parquet`` and
-``cameras.parquet`` (where present), in that order, so a task's data is identified by its hash.
-Parquet is written with fixed options and no timestamps, so the same tables give the same bytes.
+``content_hash`` is the dataset's identity (:mod:`oostraj_bench.identity`): a hash over the bytes
+of ``agents.parquet``, ``tracks.parquet`` and ``cameras.parquet`` (where present; their digest is
+kept as ``data_hash``) and over the metadata that defines the task (name, splits, config, noise,
+rate, camera mode, image size). Reading checks both, so neither the tables nor ``dataset.json`` can
+be edited under the same hash. Parquet is written with fixed options and no timestamps, so the same
+tables give the same bytes.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import pyarrow.parquet as pq
 
 from oostraj_bench.atomic import atomic_directory
 from oostraj_bench.errors import DataError
+from oostraj_bench.identity import data_digest, dataset_identity, legacy_identity
 from oostraj_bench.schema import DatasetMeta, validate_table
 
 TABLE_FILES = ("agents", "tracks", "cameras")
@@ -91,7 +95,7 @@ def write_parquet_stream(path: Path, tables: Iterator[pa.Table], kind: str) -> N
 
 
 def file_hash(paths: list[Path]) -> str:
-    """:func:`content_hash` of files, read in chunks."""
+    """:func:`~oostraj_bench.identity.data_digest` of files, read in chunks."""
     h = hashlib.sha256()
     for p in paths:
         h.update(p.stat().st_size.to_bytes(8, "little"))
@@ -106,7 +110,7 @@ def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable
     """Write a dataset whose tables arrive in parts (e.g. one per scene), atomically.
 
     ``parts(kind)`` yields the tables of ``agents``, ``tracks`` and ``cameras`` in order (None:
-    no such table). Returns the content hash, equal to :func:`write_dataset`'s on the same rows.
+    no such table). Returns the identity, equal to :func:`write_dataset`'s on the same rows.
     """
     meta.validate()
     with atomic_directory(path, overwrite=overwrite) as tmp:
@@ -118,18 +122,19 @@ def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable
             f = tmp / f"{kind}.parquet"
             write_parquet_stream(f, stream, kind)
             files.append(f)
-        meta = dataclasses.replace(meta, content_hash=file_hash(files))
-        (tmp / "dataset.json").write_text(json.dumps(dataclasses.asdict(meta), indent=2, sort_keys=True) + "\n")
+        meta = with_identity(meta, file_hash(files))
+        (tmp / "dataset.json").write_text(dumps_meta(meta))
     return meta.content_hash
 
 
-def content_hash(blobs: list[bytes]) -> str:
-    """sha256 (hex) over the concatenated Parquet blobs, each prefixed by its length."""
-    h = hashlib.sha256()
-    for b in blobs:
-        h.update(len(b).to_bytes(8, "little"))
-        h.update(b)
-    return h.hexdigest()
+def with_identity(meta: DatasetMeta, data_hash: str) -> DatasetMeta:
+    """``meta`` with ``data_hash`` and its identity ``content_hash`` filled in."""
+    return dataclasses.replace(meta, data_hash=data_hash, content_hash=dataset_identity(data_hash, meta))
+
+
+def dumps_meta(meta: DatasetMeta) -> str:
+    """``dataset.json``'s text for ``meta``."""
+    return json.dumps(dataclasses.asdict(meta), indent=2, sort_keys=True) + "\n"
 
 
 def write_dataset(path: str | Path, ds: Dataset, overwrite: bool = False) -> str:
@@ -145,14 +150,13 @@ def write_dataset(path: str | Path, ds: Dataset, overwrite: bool = False) -> str
             continue
         validate_table(tables[kind], kind, f"{kind}.parquet")
         blobs[kind] = parquet_bytes(tables[kind])
-    digest = content_hash([blobs[k] for k in TABLE_FILES if k in blobs])
-    meta = dataclasses.replace(ds.meta, content_hash=digest)
+    meta = with_identity(ds.meta, data_digest([blobs[k] for k in TABLE_FILES if k in blobs]))
     with atomic_directory(path, overwrite=overwrite) as tmp:
         for kind, blob in blobs.items():
             (tmp / f"{kind}.parquet").write_bytes(blob)
-        (tmp / "dataset.json").write_text(json.dumps(dataclasses.asdict(meta), indent=2, sort_keys=True) + "\n")
+        (tmp / "dataset.json").write_text(dumps_meta(meta))
     ds.meta = meta
-    return digest
+    return meta.content_hash
 
 
 def read_meta(path: str | Path) -> DatasetMeta:
@@ -178,15 +182,34 @@ def read_meta(path: str | Path) -> DatasetMeta:
     return meta
 
 
+def check_identity(meta: DatasetMeta, data_hash: str, where: str | Path) -> None:
+    """Refuse, in one line naming ``where``, metadata or data that do not match ``content_hash``.
+
+    ``data_hash`` is the digest of the Parquet files as read.
+    """
+    if meta.data_hash and meta.data_hash != data_hash:
+        raise DataError(f"{where}: data_hash does not match the Parquet files (corrupted or edited)")
+    if meta.content_hash == dataset_identity(data_hash, meta):
+        return
+    if not meta.data_hash and meta.content_hash == legacy_identity(data_hash):
+        raise DataError(f"{where}: content_hash is an identity v1 (Parquet bytes only), written before identity v2: "
+                        f"run 'oostraj migrate {Path(where).parent}' (and --results DIR for its records)")
+    if not meta.data_hash:
+        raise DataError(f"{where}: content_hash does not match the Parquet files (corrupted or edited)")
+    raise DataError(f"{where}: content_hash does not match the task-defining metadata (name, splits, config, noise, "
+                    f"hz, camera mode, image size): dataset.json was edited")
+
+
 def read_dataset(path: str | Path, verify_hash: bool = True) -> Dataset:
     """Read a dataset directory; every problem is a :class:`DataError` naming the file.
 
-    With ``verify_hash`` the Parquet bytes are checked against ``content_hash``.
+    With ``verify_hash`` the Parquet bytes and the task-defining metadata are checked against
+    ``data_hash`` and ``content_hash`` (:func:`check_identity`).
     """
     root = Path(path)
     meta = read_meta(root)
     tables: dict[str, pa.Table | None] = {}
-    blobs: list[bytes] = []
+    files: list[Path] = []
     for kind in TABLE_FILES:
         f = root / f"{kind}.parquet"
         if not f.is_file():
@@ -194,13 +217,16 @@ def read_dataset(path: str | Path, verify_hash: bool = True) -> Dataset:
                 tables[kind] = None
                 continue
             raise DataError(f"{f}: not found")
-        blob = f.read_bytes()
-        blobs.append(blob)
+        files.append(f)
+    if verify_hash:  # streamed, before parsing: nothing unverified is parsed
+        check_identity(meta, file_hash(files), root / "dataset.json")
+    for f in files:
+        kind = f.name.split(".")[0]
         try:
-            tables[kind] = pq.read_table(pa.BufferReader(blob))
+            # by path: reading from an in-memory BufferReader could abort the process at exit
+            # (pyarrow 23 thread pool, "terminate called without an active exception")
+            tables[kind] = pq.read_table(f)
         except (pa.ArrowException, OSError) as exc:
             raise DataError(f"{f}: not a readable Parquet file ({exc})") from None
         validate_table(tables[kind], kind, str(f))
-    if verify_hash and content_hash(blobs) != meta.content_hash:
-        raise DataError(f"{root / 'dataset.json'}: content_hash does not match the Parquet files (corrupted or edited)")
     return Dataset(meta=meta, agents=tables["agents"], tracks=tables["tracks"], cameras=tables["cameras"], path=root)

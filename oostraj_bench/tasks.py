@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 from oostraj_bench.config import from_dict, load_config_file
 from oostraj_bench.errors import DataError, TaskError
+from oostraj_bench.names import check_task_name
 from oostraj_bench.storage import Dataset, read_dataset
 from oostraj_bench.windows import WindowSpec
 
@@ -103,6 +104,10 @@ class Registry:
     def ids(self) -> list[str]:
         return sorted(self._specs)
 
+    def has(self, task_id: str) -> bool:
+        """Whether ``task_id`` is registered."""
+        return task_id in self._specs
+
 
 def default_registry() -> Registry:
     """A registry of the built-in tasks."""
@@ -148,7 +153,38 @@ def resolve(dotted: str) -> Callable[..., Any]:
 
 def cache_path(task_id: str, config: dict[str, Any]) -> Path:
     """Where the cache keeps the dataset of ``task_id`` generated from ``config``."""
+    check_task_name(task_id, "task name")
     return home() / "datasets" / task_id / config_hash(config)[:16]
+
+
+#: The function that fills a synthetic task config's defaults, as its datasets store it.
+NORMALIZER = "generators.pipeline:normalize_config"
+
+
+def stored_config(spec: TaskSpec, config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` as a dataset of ``spec``'s kind stores it: with every default filled in for a
+    synthetic task, as given for a real-data import."""
+    return resolve(NORMALIZER)(config) if spec.producer else config
+
+
+def check_official(task_id: str, config: dict[str, Any], where: str, registry: Registry | None = None,
+                   stored: bool = False) -> None:
+    """Refuse a config named like a registered task that is not that task's config.
+
+    Data from an edited copy of a task's config is a custom task: it must carry its own name, or
+    it would be scored and shown as the official task. ``stored``: ``config`` is already in its
+    stored form (a dataset's), else it is normalised first.
+    """
+    reg = registry or default_registry()
+    if not reg.has(task_id):
+        return
+    spec = reg.get(task_id)
+    want = stored_config(spec, read_task_config(spec))
+    got = config if stored else stored_config(spec, config)
+    if config_hash(got) != config_hash(want):
+        raise TaskError(f"{where}: named {task_id!r}, a registered task, but its config (hash {config_hash(got)[:12]}) "
+                        f"is not that task's (hash {config_hash(want)[:12]}): an edited config is a custom task, "
+                        f"give it its own [task] name")
 
 
 def cached_dataset(task_id: str, workers: int = 1, progress: bool = True, registry: Registry | None = None) -> Dataset:

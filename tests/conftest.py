@@ -14,7 +14,7 @@ from oostraj_bench.storage import Dataset, write_dataset
 
 #: A task config small enough for the tests: 3 short SUMO scenes, short windows.
 TINY_CONFIG = {
-    "task": {"name": "synth-urban-static-mini", "seed": 7, "n_scenes": 3, "split_fractions": [0.34, 0.33, 0.33]},
+    "task": {"name": "tiny-test", "seed": 7, "n_scenes": 3, "split_fractions": [0.34, 0.33, 0.33]},
     "sumo": {"grid_number": 2, "grid_length": 100.0, "duration_s": 25.0, "warmup_s": 20.0,
              "pedestrian_period_s": 1.5, "vehicle_period_s": 2.0},
     "camera": {},

@@ -28,8 +28,10 @@ def test_corrupted_parquet_is_one_clear_error(tmp_path: Path) -> None:
     p = synthetic_dataset(tmp_path / "a")
     blob = bytearray((p / "tracks.parquet").read_bytes())
     (p / "tracks.parquet").write_bytes(bytes(blob[: len(blob) // 2]))
+    with pytest.raises(DataError, match="data_hash does not match the Parquet files"):
+        read_dataset(p)  # the hash is checked before anything is parsed
     with pytest.raises(DataError, match="tracks.parquet: not a readable Parquet file"):
-        read_dataset(p)
+        read_dataset(p, verify_hash=False)
 
 
 def test_edited_parquet_fails_the_hash(tmp_path: Path) -> None:
@@ -37,7 +39,7 @@ def test_edited_parquet_fails_the_hash(tmp_path: Path) -> None:
     ds = read_dataset(p)
     other = synthetic_dataset(tmp_path / "b", noise_m=1.0)
     (p / "tracks.parquet").write_bytes((other / "tracks.parquet").read_bytes())
-    with pytest.raises(DataError, match="content_hash does not match"):
+    with pytest.raises(DataError, match="data_hash does not match"):
         read_dataset(p)
     assert ds.meta.content_hash != read_dataset(other).meta.content_hash
 

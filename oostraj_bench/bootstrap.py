@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oostraj_bench.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -47,6 +49,8 @@ def cluster_bootstrap(
     Returns:
         One :class:`Estimate` per metric.
     """
+    if n_boot < 1:
+        raise ConfigError(f"--n-boot {n_boot}: expected an integer >= 1 (bootstrap resamples)")
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 1:
         v = v[:, None]

@@ -6,6 +6,7 @@ Every user error is printed as one line ``oostraj: error: ...`` on stderr with e
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -24,7 +25,9 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     from oostraj_bench.config import load_config_file
-    from oostraj_bench.tasks import DEFAULT_PRODUCER, cache_path, default_registry, read_task_config, resolve
+    from oostraj_bench.names import check_task_name
+    from oostraj_bench.tasks import (DEFAULT_PRODUCER, cache_path, check_official, default_registry, read_task_config,
+                                     resolve)
 
     if (args.task is None) == (args.config is None):
         raise ConfigError("generate: give either a TASK or --config FILE")
@@ -32,10 +35,21 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         config = load_config_file(args.config)
         task = config.get("task")
         name = task.get("name") if isinstance(task, dict) and isinstance(task.get("name"), str) else Path(args.config).stem
+        check_task_name(name, f"{args.config}: task.name")
+        check_official(name, config, args.config)
         producer = DEFAULT_PRODUCER
     else:
         spec = default_registry().get(args.task)
+        if not spec.producer:
+            raise ConfigError(f"generate {spec.id}: {real_data_hint(spec.id)}")
         config, producer, name = read_task_config(spec), spec.producer, spec.id
+    if args.out is not None:
+        _writable_output(args.out, "--out", directory=True)
+    else:
+        from oostraj_bench.tasks import home
+        from oostraj_bench.writable import ensure_writable_dir
+
+        ensure_writable_dir(home(), "$OOSTRAJ_HOME")
     out = Path(args.out) if args.out else cache_path(name, config)
     digest = resolve(producer)(config, out, workers=args.workers, progress=not args.no_progress,
                                overwrite=args.overwrite, backend=args.backend)
@@ -53,6 +67,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError("evaluate --checkpoint: the checkpoint's own config and seed are used; drop --config/--seeds")
     config = load_config_file(args.config) if args.config else {}
     seeds = _seeds(args.seeds) if args.seeds else [args.seed]
+    _writable_results(args.results)
+    _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
     sums = []
     for seed in seeds:
@@ -70,6 +86,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import load_task, train
 
     config = load_config_file(args.config) if args.config else {}
+    _writable_output(args.out, "--out", directory=True)
+    if os.path.lexists(args.out) and not args.overwrite:
+        raise ConfigError(f"{args.out}: already exists (use --overwrite to replace it)")
+    _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
     meta = train(task, args.model, args.out, config=config, seed=args.seed, overwrite=args.overwrite)
     print(f"wrote {args.out} ({meta.model} on {meta.task}, data {meta.task_hash[:12]}, seed {meta.seed}, "
@@ -88,6 +108,13 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
         k, v = item.split("=", 1)
         data[k] = v
     plan = load_plan(args.plan)
+    bad = [s for s in plan.seeds if s < 0]
+    if bad:
+        raise ConfigError(f"{args.plan}: seeds: {bad[0]}: expected integers >= 0")
+    _writable_results(args.results)
+    for task_id in plan.tasks:
+        if not args.tasks or task_id in args.tasks.split(","):
+            _check_cache(task_id, data.get(task_id))
     n = run_plan(plan, args.results, data, set(args.only.split(",")) if args.only else None,
                  progress=not args.no_progress, n_boot=args.n_boot,
                  tasks=set(args.tasks.split(",")) if args.tasks else None, workers=args.workers)
@@ -104,6 +131,13 @@ def _cmd_import(args: argparse.Namespace) -> int:
         config = load_config_file(args.config)
         if args.protocol:
             config.setdefault("protocol", {})["name"] = args.protocol
+        from oostraj_bench.names import check_task_name
+        from oostraj_bench.tasks import check_official
+
+        task = config.get("task")
+        name = task.get("name") if isinstance(task, dict) else None
+        check_task_name(name, f"{args.config}: task.name")
+        check_official(name, config, args.config)
     else:
         from oostraj_bench.tasks import default_registry, read_task_config
 
@@ -118,6 +152,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
         from oostraj_bench.datasets.oostraj_pkl import import_oostraj_pkl
 
         fn = partial(import_oostraj_pkl, kind=pkl_kind)
+    _writable_output(args.out, "--out", directory=True)
+    if os.path.lexists(args.out) and not args.overwrite:
+        raise ConfigError(f"{args.out}: already exists (use --overwrite to replace it)")
     try:
         digest = fn(args.root, args.out, config, overwrite=args.overwrite, progress=not args.no_progress)
     except FileExistsError:
@@ -130,6 +167,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl
 
+    _writable_output(args.out, "--out")
     n = export_oostraj_pkl(args.dataset, args.out, seed=args.seed)
     print(f"wrote {args.out} ({n} windows of 200 frames, 3 subjects each, in the released code's vifi_data.pkl layout)")
     return 0
@@ -141,7 +179,7 @@ def _summary(rec, path: Path) -> str:
     return (f"{rec.task} {rec.name} seed {rec.seed}: SUM {m['sum']['mean']:.2f} "
             f"[{m['sum']['lo']:.2f}, {m['sum']['hi']:.2f}]  MSE-D {m['mse_d']['mean']:.2f}  "
             f"MSE-P {m['mse_p']['mean']:.2f}  ADE-P {m['ade_p']['mean']:.1f} px  "
-            f"({rec.n_windows['test']} test windows) -> {path}")
+            f"({m['sum']['n_windows']} test windows scored) -> {path}")
 
 
 def _seeds(text: str) -> list[int]:
@@ -151,13 +189,54 @@ def _seeds(text: str) -> list[int]:
         raise ConfigError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {text!r}: expected distinct comma-separated integers, e.g. 0,1,2")
+    if min(seeds) < 0:
+        raise ConfigError(f"--seeds {text!r}: seeds must be integers >= 0")
     return seeds
+
+
+def real_data_hint(task_id: str) -> str:
+    """What to say of a real-data task (no producer): it cannot be generated; how to import it."""
+    kind, _, protocol = task_id.partition("-")
+    return (f"task {task_id!r} uses real data that cannot be generated: import it with 'oostraj import {kind} ROOT "
+            f"--out DIR --protocol {protocol or 'paper'}' and pass --data DIR")
+
+
+def _writable_results(results: str) -> None:
+    """``--results``: a writable directory (or one that can be created), checked before the work."""
+    from oostraj_bench.writable import ensure_writable_dir
+
+    ensure_writable_dir(results, "--results")
+
+
+def _writable_output(out: str | None, option: str, directory: bool = False) -> None:
+    """An output file (or, with ``directory``, a directory written atomically) that can be
+    written, checked before the work; None (the option not given) passes."""
+    from oostraj_bench.writable import ensure_writable_file, ensure_writable_target
+
+    if out is not None:
+        (ensure_writable_target if directory else ensure_writable_file)(out, option)
+
+
+def _check_cache(task_id: str | None, data: str | None) -> None:
+    """Before the work: where a registered synthetic task's data comes from the cache and is not
+    there yet, ``$OOSTRAJ_HOME`` must be a writable directory to generate it into."""
+    from oostraj_bench.tasks import cache_path, default_registry, home, read_task_config
+    from oostraj_bench.writable import ensure_writable_dir
+
+    reg = default_registry()
+    if data is not None or task_id is None or not reg.has(task_id) or not reg.get(task_id).producer:
+        return  # load_task reports these cases itself
+    spec = reg.get(task_id)
+    if not (cache_path(task_id, read_task_config(spec)) / "dataset.json").is_file():
+        ensure_writable_dir(home(), "$OOSTRAJ_HOME")
 
 
 def _cmd_oracle(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import evaluate_oracle, load_task
     from oostraj_bench.results import write_record
 
+    _writable_results(args.results)
+    _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     rec = evaluate_oracle(task, seed=args.seed, n_boot=args.n_boot)
     print(_summary(rec, write_record(args.results, rec)))
@@ -168,6 +247,10 @@ def _cmd_export_inputs(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import load_task
     from oostraj_bench.submission import export_inputs
 
+    if Path(args.out).suffix != ".npz":
+        raise ConfigError(f"--out {args.out}: expected a .npz file")
+    _writable_output(args.out, "--out")
+    _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     windows = {"train": task.train, "val": task.val, "test": task.test}[args.split]
     out = export_inputs(windows.inputs, task.dataset.meta.content_hash, args.out)
@@ -179,6 +262,8 @@ def _cmd_score(args: argparse.Namespace) -> int:
     from oostraj_bench.harness import load_task, score_predictions
     from oostraj_bench.results import write_record
 
+    _writable_results(args.results)
+    _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     rec = score_predictions(task, args.predictions, name=args.name, seed=args.seed, n_boot=args.n_boot)
     print(_summary(rec, write_record(args.results, rec)))
@@ -190,6 +275,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from oostraj_bench.leaderboard import render_markdown
     from oostraj_bench.results import read_records
 
+    _writable_output(args.out, "--out")
+    _writable_output(args.html, "--html")
     records, problems = read_records(args.results)
     for p in problems:
         print(f"oostraj: warning: skipped {p}", file=sys.stderr)
@@ -198,17 +285,36 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         from oostraj_bench.plan import load_plan
 
         plan = load_plan(args.plan)
-    md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None, plan=plan)
     if args.html:
         from oostraj_bench.leaderboard import render_html
 
         write_text_atomic(args.html, render_html(records, problems, figures=Path(args.html).parent, plan=plan))
         print(f"wrote {args.html}")
-    if args.out:
-        write_text_atomic(args.out, md)
-        print(f"wrote {args.out} ({len(records)} records)")
-    else:
-        print(md)
+    if args.out or not args.html:  # with --html alone, the page is the output: no Markdown on stdout
+        md = render_markdown(records, problems, figures=Path(args.out).parent if args.out else None, plan=plan)
+        if args.out:
+            write_text_atomic(args.out, md)
+            print(f"wrote {args.out} ({len(records)} records)")
+        else:
+            print(md)
+    return 0
+
+
+def _cmd_migrate(args: argparse.Namespace) -> int:
+    from oostraj_bench.errors import DataError
+    from oostraj_bench.migrate import migrate_dataset, migrate_records
+
+    if args.results and not Path(args.results).is_dir():
+        raise DataError(f"--results {args.results}: results directory not found")
+    for ds in args.dataset:
+        mig = migrate_dataset(ds, dry_run=args.dry_run)
+        state = ("would rewrite to" if args.dry_run else "rewrote to") if mig.rewrote_dataset else "already at"
+        print(f"{ds}: {mig.task}: {state} identity v2 {mig.new[:12]} (v1 {mig.old[:12]})"
+              + (" [dry run]" if args.dry_run else ""))
+        if args.results:
+            moved = migrate_records(args.results, mig, dry_run=args.dry_run)
+            print(f"{args.results}: {len(moved)} records of {mig.task} moved from {mig.old[:12]} to {mig.new[:12]}"
+                  + (" [dry run]" if args.dry_run else ""))
     return 0
 
 
@@ -227,16 +333,27 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from oostraj_bench.scene_plot import plot_scene
     from oostraj_bench.storage import read_dataset
 
+    into_dir = args.out is not None and (args.out.endswith(("/", os.sep)) or os.path.isdir(args.out))
+    if args.out is not None and not into_dir:
+        if Path(args.out).suffix.lower() != ".png":
+            raise ConfigError(f"--out {args.out}: expected a .png file (figures are written as PNG only), "
+                              f"or a directory to write NAME-SCENE.png into")
+        _writable_output(args.out, "--out")
+    elif into_dir:
+        from oostraj_bench.writable import ensure_writable_dir
+
+        ensure_writable_dir(args.out, "--out")
     ds = read_dataset(args.dataset)
     scene = args.scene or ds.meta.splits["test"][0]
-    out = Path(args.out) if args.out else Path(f"{ds.meta.name}-{scene}.png")
+    default = Path(f"{ds.meta.name}-{scene}.png")
+    out = Path(args.out) / default if into_dir else Path(args.out) if args.out else default
     print(f"wrote {plot_scene(ds, scene, out, args.frame)}")
     return 0
 
 
 def _scoring_args(s: argparse.ArgumentParser) -> None:
     """The options shared by the commands that score a task's test windows without a model class."""
-    s.add_argument("--task", required=True)
+    s.add_argument("--task", help="a task id (default with --data: the task the dataset names)")
     s.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     s.add_argument("--results", default="runs/results")
     s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
@@ -244,8 +361,33 @@ def _scoring_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--no-progress", action="store_true")
 
 
+DEBUG_HELP = "on an error, also print the traceback (with the model's own frames) before the one-line message"
+
+
+def _add_debug(p: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
+    """``--debug`` on the main parser and on every subcommand (so it may come before or after it)."""
+    p.add_argument("--debug", action="store_true", help=DEBUG_HELP)
+    for s in sub.choices.values():
+        s.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
+
+
+#: Lower bounds of the numeric options, checked before any command runs: (attribute, option, minimum).
+NUMERIC_BOUNDS = (("seed", "--seed", 0), ("n_boot", "--n-boot", 1), ("workers", "--workers", 1))
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Refuse out-of-range numeric options (a negative seed, no bootstrap resample, no worker)
+    in one line before any work."""
+    for attr, option, low in NUMERIC_BOUNDS:
+        value = getattr(args, attr, None)
+        if value is not None and value < low:
+            raise ConfigError(f"{option} {value}: expected an integer >= {low}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark")
+    p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark",
+                                epilog="Every user error is one line 'oostraj: error: ...' on stderr, exit status 2; "
+                                       "--debug (before or after the command) also prints its traceback.")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("tasks", help="list the registered tasks")
@@ -264,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("train", help="fit a model on a task's train split (early stopping on val), keep a checkpoint")
     s.add_argument("model", help="module:Class, e.g. baselines.learned:OOSTraj")
-    s.add_argument("--task", required=True)
+    s.add_argument("--task", help="a task id (default with --data: the task the dataset names)")
     s.add_argument("--out", required=True, help="checkpoint directory to write")
     s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
     s.add_argument("--seed", type=int, default=0)
@@ -304,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_cmd_run_plan)
 
     s = sub.add_parser("evaluate", help="fit a model on a task, score it on the test split, write a record")
-    s.add_argument("--task", required=True)
+    s.add_argument("--task", help="a task id (default with --data: the task the dataset names)")
     s.add_argument("--model", help="module:Class, e.g. baselines.geometric:HomographyCV")
     s.add_argument("--checkpoint", help="a directory from 'oostraj train': load the model instead of fitting it")
     s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
@@ -323,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(fn=_cmd_oracle)
 
     s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth) for a predictions-file submission")
-    s.add_argument("--task", required=True)
+    s.add_argument("--task", help="a task id (default with --data: the task the dataset names)")
     s.add_argument("--split", choices=("train", "val", "test"), default="test")
     s.add_argument("--out", required=True, help=".npz file to write")
     s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
@@ -336,6 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--name", help="display name on the board (default: the file's stem)")
     s.set_defaults(fn=_cmd_score)
 
+    s = sub.add_parser("migrate", help="give datasets written before identity v2 their new identity, and move "
+                                       "their records (same data, no refit)")
+    s.add_argument("dataset", nargs="+", help="dataset directories")
+    s.add_argument("--results", help="a directory of result records: rewrite those of these datasets' old identity")
+    s.add_argument("--dry-run", action="store_true", help="say what would change, change nothing")
+    s.set_defaults(fn=_cmd_migrate)
+
     s = sub.add_parser("info", help="print a dataset's statistics")
     s.add_argument("dataset", help="a dataset directory")
     s.add_argument("--json", action="store_true", help="as JSON")
@@ -345,15 +494,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dataset", help="a dataset directory")
     s.add_argument("--scene", help="scene id (default: the first test scene)")
     s.add_argument("--frame", type=int, help="frame of the image plane (default: the scene's middle)")
-    s.add_argument("--out", help="PNG path (default: NAME-SCENE.png)")
+    s.add_argument("--out", help="PNG path (.png only), or a directory (existing, or ending in /) to write "
+                                 "NAME-SCENE.png into (default: NAME-SCENE.png here)")
     s.set_defaults(fn=_cmd_plot)
 
     s = sub.add_parser("leaderboard", help="render the board from result records")
-    s.add_argument("--results", required=True, help="directory of result records")
-    s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it (default: stdout)")
-    s.add_argument("--html", help="also write a static HTML page (sortable tables, figures) here")
+    s.add_argument("--results", default="runs/results", help="directory of result records (default: runs/results)")
+    s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it "
+                                 "(default: stdout, unless --html is given)")
+    s.add_argument("--html", help="write a static HTML page (sortable tables, figures) here")
     s.add_argument("--plan", help="a plan file whose tables (e.g. the paper's Tables 1-3) are rendered too")
     s.set_defaults(fn=_cmd_leaderboard)
+    _add_debug(p, sub)
     return p
 
 
@@ -361,8 +513,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``oostraj`` console script."""
     args = build_parser().parse_args(argv)
     try:
+        _check_numbers(args)
         return int(args.fn(args))
     except OostrajError as exc:
+        if getattr(args, "debug", False):
+            import traceback
+
+            traceback.print_exception(exc, file=sys.stderr)
         print(f"oostraj: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -74,6 +74,11 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     }
 
 
+def plural(n: int, word: str) -> str:
+    """``1 scene``, ``2 scenes``, ``0 scenes``: ``n`` and ``word``, with an ``s`` unless ``n`` is 1."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 def format_info(info: dict[str, Any]) -> str:
     """``dataset_info`` as aligned text lines."""
     lines = [
@@ -81,14 +86,14 @@ def format_info(info: dict[str, Any]) -> str:
         f"protocol {info['protocol']})",
         f"content hash {info['content_hash']}",
         f"rows         {info['rows']} ({info['in_image_rows']} in the image, {info['visible_rows']} visible)",
-        "agents       " + ", ".join(f"{n} {k}" for k, n in info["agents"].items()),
+        "agents       " + ", ".join(plural(n, k) for k, n in info["agents"].items()),
     ]
     if info["sensor_error_rms_m"] is not None:
         lines.append(f"sensor       {info['sensor']}: error RMS {info['sensor_error_rms_m']:.2f} m, "
                      f"95th percentile {info['sensor_error_p95_m']:.2f} m")
     for split, w in info["windows"].items():
         reasons = ", ".join(f"{r} {n}" for r, n in w["reasons"].items()) or "none"
-        lines.append(f"{split:<12} {w['scenes']} scenes, {w['windows']} windows ({reasons})")
+        lines.append(f"{split:<12} {plural(w['scenes'], 'scene')}, {plural(w['windows'], 'window')} ({reasons})")
     for k, s in info["speed_m_s"].items():
         lines.append(f"speed        {k}: median {s['median']:.2f} m/s (p10 {s['p10']:.2f}, p90 {s['p90']:.2f})")
     return "\n".join(lines)

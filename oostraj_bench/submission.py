@@ -2,7 +2,8 @@
 validate it strictly against the task's windows.
 
 ``export_inputs`` writes an ``.npz`` with every :class:`~oostraj_bench.windows.Inputs` array,
-the windows' ids and the task's content hash (no truth at all). A predictions file is an ``.npz``
+the windows' ids and the task's content hash (no truth at all); ``load_inputs`` reads it back as
+``(Inputs, task_hash)`` for a submitter's own code. A predictions file is an ``.npz``
 with ``task_hash``, ``window_id`` (B,) and ``denoised_box`` (B, T_obs, 4), ``future_box``
 (B, T_pred, 4) or (B, K, T_pred, 4), optional ``future_prob`` (B, K) and ``denoised_world``
 (B, T_obs, 2); or a Parquet file with one row per window (``window_id`` and the same arrays
@@ -44,6 +45,52 @@ def export_inputs(inputs: Inputs, task_hash: str, path: str | Path) -> Path:
     return out
 
 
+#: The scalar fields of :class:`Inputs` and how :func:`load_inputs` restores each from its 0-d or
+#: 1-d array.
+_SCALARS = {"dt": lambda a: float(a), "horizon": lambda a: int(a), "image_size": lambda a: tuple(int(v) for v in a)}
+_SCALAR_SHAPES = {"dt": (), "horizon": (), "image_size": (2,)}
+
+
+def load_inputs(path: str | Path) -> tuple[Inputs, str]:
+    """Read an inputs file written by :func:`export_inputs` (``oostraj export-inputs``) back.
+
+    Returns:
+        ``(inputs, task_hash)``: the :class:`Inputs` with their original types (string arrays
+        as object arrays of ``str``, ``dt`` a float, ``horizon`` an int, ``image_size`` a tuple
+        of two ints), and the content hash of the task's data, to put in the predictions file.
+
+    Raises:
+        DataError: the file is unreadable without pickle, lacks a field, has an unknown one, or
+            its ``window_id`` does not match its windows.
+    """
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise DataError(f"{p}: not a readable .npz file without pickle ({exc})") from None
+    names = [f.name for f in dataclasses.fields(Inputs)]
+    for key in ("task_hash", "window_id", *names):
+        if key not in data:
+            raise DataError(f"{p}: missing array {key!r} (not an inputs file written by 'oostraj export-inputs')")
+    extra = sorted(set(data) - {"task_hash", "window_id", *names})
+    if extra:
+        raise DataError(f"{p}: unexpected array {extra[0]!r} (not an inputs file written by 'oostraj export-inputs')")
+    kw: dict[str, object] = {}
+    for name in names:
+        arr = data[name]
+        if name in _SCALARS:
+            if arr.shape != _SCALAR_SHAPES[name]:
+                raise DataError(f"{p}: {name}: expected shape {_SCALAR_SHAPES[name]}, got {arr.shape}")
+            kw[name] = _SCALARS[name](arr)
+        else:
+            kw[name] = arr.astype(object) if arr.dtype.kind == "U" else arr
+    inputs = Inputs(**kw)
+    if data["window_id"].shape != (len(inputs),) or (data["window_id"] != inputs.window_id.astype(str)).any():
+        raise DataError(f"{p}: window_id does not match the windows' scene_id, start and target_id")
+    return inputs, str(data["task_hash"])
+
+
 def _read_npz(path: Path) -> tuple[str, np.ndarray, dict[str, np.ndarray]]:
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -57,6 +104,22 @@ def _read_npz(path: Path) -> tuple[str, np.ndarray, dict[str, np.ndarray]]:
     if extra:
         raise DataError(f"{path}: unexpected array {extra[0]!r}")
     return str(data["task_hash"]), data["window_id"], {k: data[k] for k in ARRAYS if k in data}
+
+
+def _number_lists(table: pa.Table, key: str, path: Path) -> pa.Array:
+    """Column ``key`` of ``table`` as one list array whose values are plain numbers (floating or
+    integer); nested lists, strings, booleans or null windows: a one-line :class:`DataError`."""
+    col = table.column(key).combine_chunks()
+    kinds = (pa.types.is_list, pa.types.is_large_list, pa.types.is_fixed_size_list)
+    if not any(is_kind(col.type) for is_kind in kinds):
+        raise DataError(f"{path}: column {key!r}: expected a list of numbers per window, got {col.type}")
+    value = col.type.value_type
+    if not (pa.types.is_floating(value) or pa.types.is_integer(value)):
+        raise DataError(f"{path}: column {key!r}: expected a list of numbers (floating or integer) per window, "
+                        f"got {col.type}")
+    if col.null_count:
+        raise DataError(f"{path}: column {key!r}: {col.null_count} windows have no list (null)")
+    return col
 
 
 def _read_parquet(path: Path, shapes: dict[str, tuple[int, ...]]) -> tuple[str, np.ndarray, dict[str, np.ndarray]]:
@@ -77,9 +140,7 @@ def _read_parquet(path: Path, shapes: dict[str, tuple[int, ...]]) -> tuple[str, 
     for key in ARRAYS:
         if key not in table.column_names:
             continue
-        col = table.column(key).combine_chunks()
-        if not pa.types.is_list(col.type) and not pa.types.is_fixed_size_list(col.type):
-            raise DataError(f"{path}: column {key!r}: expected a list of numbers per window, got {col.type}")
+        col = _number_lists(table, key, path)
         lengths = col.value_lengths().to_numpy(zero_copy_only=False) if len(col) else np.zeros(0, int)
         if len(set(lengths.tolist())) > 1:
             raise DataError(f"{path}: column {key!r}: windows have lists of different lengths")

@@ -58,3 +58,21 @@ class Seeded(_Base):
     def predict(self, inputs):
         den, fut = self._ok(inputs)
         return Prediction(den * self.scale + self.seed, fut)
+
+
+class Sleepy(_Base):
+    """Sleeps a known time in fit (0.3 s) and in predict (0.2 s), using next to no CPU."""
+
+    FIT_S, PREDICT_S = 0.3, 0.2
+
+    def fit(self, train, val=None):
+        import time
+
+        time.sleep(self.FIT_S)
+
+    def predict(self, inputs):
+        import time
+
+        time.sleep(self.PREDICT_S)
+        den, fut = self._ok(inputs)
+        return Prediction(den, fut)

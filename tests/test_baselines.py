@@ -84,7 +84,7 @@ def test_kalman_learns_the_noise_and_smooths(tmp_path: Path, tiny_dataset: Path)
     from baselines.kalman import KalmanHomography, fix_interval
     from oostraj_bench.harness import load_task
 
-    task = load_task("synth-urban-static-mini", data=tiny_dataset, progress=False)
+    task = load_task("tiny-test", data=tiny_dataset, progress=False)
     model = KalmanHomography()
     with pytest.raises(RuntimeError, match="before fit"):
         model.predict(task.test.inputs)

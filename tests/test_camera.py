@@ -88,3 +88,29 @@ def test_ground_homography_agrees_with_projection_and_is_recovered() -> None:
 
 def test_box_feet_is_bottom_centre() -> None:
     np.testing.assert_allclose(box_feet(np.array([10.0, 20.0, 4.0, 8.0])), [12.0, 28.0])
+
+
+def test_projection_by_hand_with_distinct_principal_point_coordinates() -> None:
+    # points given in camera coordinates (R = I, t = 0): u = fx x / z + cx, v = fy y / z + cy
+    Kh = intrinsics(500.0, 400.0, 640.0, 360.0)
+    R, t = np.eye(3), np.zeros(3)
+    uv, z = project_points(np.array([[1.0, 2.0, 10.0], [-3.0, -1.0, 4.0]]), Kh, R, t)
+    np.testing.assert_allclose(uv, [[690.0, 440.0], [265.0, 260.0]], atol=1e-9)
+    np.testing.assert_allclose(z, [10.0, 4.0])
+    # a box x in [-1, 1], y in [0.5, 2.5], z in [10, 20]: u from x = -1 and 1 at z = 10 (590, 690),
+    # v from y = 0.5 at z = 20 (370) to y = 2.5 at z = 10 (460)
+    corners = np.array([[x, y, zz] for zz in (10.0, 20.0) for x in (-1.0, 1.0) for y in (0.5, 2.5)])
+    box, depth = project_boxes(corners, Kh, R, t)
+    np.testing.assert_allclose(box, [590.0, 370.0, 100.0, 90.0], atol=1e-9)
+    np.testing.assert_allclose(depth, 10.0)
+    # and a pose: a camera 5 m up looking along +x, level; a ground point 20 m ahead, 2 m left
+    cam = camera_from_pose(Kh, np.array([0.0, 0.0, 5.0]), 0.0, 0.0, 0.0, 1280, 720)
+    uv, _ = project_points(np.array([[20.0, 2.0, 0.0]]), cam.K, cam.R, cam.t)
+    np.testing.assert_allclose(uv, [[640.0 - 500.0 * 2 / 20, 360.0 + 400.0 * 5 / 20]], atol=1e-9)
+
+
+def test_box_centers_are_the_middle_of_boxes_of_any_size() -> None:
+    from oostraj_bench.camera import box_centers
+
+    b = np.array([[10.0, 20.0, 4.0, 8.0], [-5.0, 100.0, 30.0, 2.0]])
+    np.testing.assert_allclose(box_centers(b), [[12.0, 24.0], [10.0, 101.0]])

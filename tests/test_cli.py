@@ -26,7 +26,7 @@ def run(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
 
 
 def evaluate(capsys, data: Path, results: Path, model: str, *extra: str):
-    return run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(data), "--model", model,
+    return run(capsys, "evaluate", "--task", "tiny-test", "--data", str(data), "--model", model,
                "--results", str(results), "--n-boot", "50", "--no-progress", *extra)
 
 
@@ -37,29 +37,66 @@ def test_tasks_lists_the_registered_tasks(capsys) -> None:
 
 
 def test_evaluate_baselines_and_render_board(home: Path, tiny_dataset: Path, capsys) -> None:
+    import time
+
     res = home / "results"
+    elapsed = {}
     for model in ("baselines.geometric:HomographyCV", "baselines.constant:SensorConstant"):
+        t0 = time.perf_counter()
         code, out, err = evaluate(capsys, tiny_dataset, res, model)
+        elapsed[model] = time.perf_counter() - t0
         assert code == 0, err
         assert "SUM" in out
     recs = [read_record(p) for p in sorted(res.glob("*.json"))]
     assert len(recs) == 2
     r = recs[0]
-    assert r.task == "synth-urban-static-mini" and len(r.task_hash) == 64
+    assert r.task == "tiny-test" and len(r.task_hash) == 64
     m = r.score["metrics"]
     for k in ("sum", "mse_d", "mse_p", "mse_p_future", "ade_d", "ade_p", "fde_p", "iou_d", "iou_p"):
         assert m[k]["lo"] <= m[k]["mean"] <= m[k]["hi"], k
+        if r.score["n_scenes"] == 1:  # every scene-level resample is that one scene: no spread at all
+            assert m[k]["lo"] == pytest.approx(m[k]["mean"]) == m[k]["hi"], k
     assert m["sum"]["mean"] == pytest.approx(m["mse_d"]["mean"] + m["mse_p"]["mean"])
     assert set(r.score["strata"]) == {"agent_type", "reason", "noise", "n_context"}
     assert len(r.score["curves"]["future_center_px"]) == 20
-    assert r.timing["fit_wall_s"] >= 0 and r.peak_rss_mb > 0 and r.n_windows["test"] > 0
+    for rec in recs:  # fit and predict happened inside the evaluate call, which we timed from outside
+        assert set(rec.timing) == {"fit_wall_s", "fit_cpu_s", "predict_wall_s", "predict_cpu_s"}
+        assert 0 < rec.timing["fit_wall_s"] + rec.timing["predict_wall_s"] < elapsed[rec.model]
+        assert all(0 <= v < 10 * elapsed[rec.model] for v in rec.timing.values())
+    assert 50 < r.peak_rss_mb < 64_000 and r.n_windows["test"] == r.score["n_windows"] > 0
     code, out, _ = run(capsys, "leaderboard", "--results", str(res))
-    assert code == 0 and "## synth-urban-static-mini" in out and "HomographyCV" in out and "**" in out
+    assert code == 0 and "## tiny-test" in out and "HomographyCV" in out and "**" in out
     board = home / "board.md"
     assert run(capsys, "leaderboard", "--results", str(res), "--out", str(board))[0] == 0
     assert board.read_text().startswith("# oostraj-bench leaderboard")
-    png = home / "synth-urban-static-mini-horizon.png"
+    png = home / "tiny-test-horizon.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({png.name})" in board.read_text()
+
+
+def test_record_timing_is_what_fit_and_predict_took(tmp_path: Path) -> None:
+    """A model that sleeps 0.3 s in fit and 0.2 s in predict: wall times at least that, CPU times
+    well below it (sleeping costs no CPU), each in its own field."""
+    import time
+
+    from hand_data import Agent, write_hand_dataset
+    from oostraj_bench.harness import TaskData
+    from oostraj_bench.harness import evaluate as harness_evaluate
+    from oostraj_bench.storage import read_dataset
+    from oostraj_bench.windows import WindowSpec, build_windows
+
+    scene = {"c0": Agent((300.0, 400.0), visible=True), "c1": Agent((600.0, 400.0), visible=True),
+             "t": Agent((640.0, 360.0))}
+    ds = read_dataset(write_hand_dataset(tmp_path / "d", {"s0": scene, "s1": scene}, {"train": ["s0"], "test": ["s1"]}, 40))
+    spec = WindowSpec(t_obs=10, t_pred=10, stride=10, max_context=2, min_context=2)
+    sets = {s: build_windows(ds, s, spec, 0) for s in ("train", "val", "test")}
+    task = TaskData("hand-made", ds, sets["train"], sets["val"], sets["test"])
+    t0 = time.perf_counter()
+    rec = harness_evaluate(task, "models_for_tests:Sleepy", n_boot=20)
+    outside = time.perf_counter() - t0
+    t = rec.timing
+    assert 0.3 <= t["fit_wall_s"] and 0.2 <= t["predict_wall_s"] and t["fit_wall_s"] + t["predict_wall_s"] <= outside
+    assert 0 <= t["fit_cpu_s"] < 0.15 and 0 <= t["predict_cpu_s"] < 0.15
+    assert rec.n_windows == {"train": 3, "val": 0, "test": 3}
 
 
 def test_scores_are_identical_for_the_same_seed(home: Path, tiny_dataset: Path, capsys) -> None:
@@ -116,7 +153,7 @@ def test_bad_model_config_unknown_task_and_corrupt_data(home: Path, tiny_dataset
     shutil.copytree(tiny_dataset, broken)
     (broken / "tracks.parquet").write_bytes(b"PAR1 garbage")
     code, _, err = evaluate(capsys, broken, home / "r", "baselines.geometric:HomographyCV")
-    assert code == 2 and "tracks.parquet: not a readable Parquet file" in err and err.count("\n") == 1
+    assert code == 2 and "data_hash does not match the Parquet files" in err and err.count("\n") == 1
 
 
 def test_generate_errors(home: Path, capsys, tmp_path: Path) -> None:
@@ -156,8 +193,8 @@ def test_generate_fills_the_cache_that_evaluate_uses(home: Path, capsys) -> None
 def test_info_and_plot(home: Path, tiny_dataset: Path, capsys) -> None:
     code, out, err = run(capsys, "info", str(tiny_dataset))
     assert code == 0, err
-    assert "synth-urban-static-mini" in out and "pedestrian" in out and "error RMS" in out
-    assert out.index("train ") < out.index("val ") < out.index("test ")
+    assert "tiny-test" in out and "pedestrian" in out and "error RMS" in out
+    assert out.index("\ntrain ") < out.index("\nval ") < out.index("\ntest ")
     code, out, _ = run(capsys, "info", str(tiny_dataset), "--json")
     info = json.loads(out)
     assert sum(w["windows"] for w in info["windows"].values()) > 0
@@ -185,7 +222,7 @@ def test_several_seeds_aggregate_on_the_board(home: Path, tiny_dataset: Path, ca
     assert code == 0, err
     assert "over 3 seeds" in out and len(list(res.glob("*.json"))) == 3
     code, out, _ = run(capsys, "leaderboard", "--results", str(res))
-    assert "| CalibratedPinhole `baselines.calibrated:CalibratedPinhole` | 3 |" in out
+    assert "| CalibratedPinhole <code>baselines.calibrated:CalibratedPinhole</code> | 3 |" in out
     code, _, err = evaluate(capsys, tiny_dataset, res, "baselines.constant:SensorConstant", "--seeds", "0,x")
     assert code == 2 and "--seeds '0,x'" in err
 
@@ -195,7 +232,7 @@ def test_concurrent_evaluations_into_one_directory_lose_nothing(home: Path, tiny
     import sys
 
     res = home / "shared"
-    cmd = [sys.executable, "-m", "oostraj_bench.cli", "evaluate", "--task", "synth-urban-static-mini", "--data",
+    cmd = [sys.executable, "-m", "oostraj_bench.cli", "evaluate", "--task", "tiny-test", "--data",
            str(tiny_dataset), "--results", str(res), "--n-boot", "20", "--no-progress"]
     procs = [subprocess.Popen(cmd + ["--model", m], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
              for m in ("baselines.constant:SensorConstant", "baselines.geometric:HomographyCV")]
@@ -224,26 +261,59 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     assert code == 0, err
     html = page.read_text()
     first = html.split("</table>")[0]
-    assert first.count("<tr") == 3 and "table class='board'" in html and "synth-urban-static-mini-horizon.png" in html
+    assert first.count("<tr") == 3 and "table class='board'" in html and "tiny-test-horizon.png" in html
     assert "SUM by stratum" in html and "reason=" in html
-    assert (home / "site" / "synth-urban-static-mini-horizon.png").is_file()
+    assert (home / "site" / "tiny-test-horizon.png").is_file()
     # example trajectories: the same fixed windows in every record, drawn for both models
     recs = [json.loads(p.read_text()) for p in sorted(res.glob("*.json"))]
     ids = [[e["window_id"] for e in r["extra"]["examples"]] for r in recs]
     assert len(ids[0]) == 3 and ids[0] == ids[1]
     ex = recs[0]["extra"]["examples"][0]
     assert len(ex["true_obs"]) == 30 and len(ex["predicted"]) == 20 and len(ex["sensor_px"]) == 30
-    assert "synth-urban-static-mini-examples.png" in html and "Example trajectories" in html
-    assert (home / "site" / "synth-urban-static-mini-examples.png").stat().st_size > 10_000
+    assert "tiny-test-examples.png" in html and "Example trajectories" in html
+    assert (home / "site" / "tiny-test-examples.png").stat().st_size > 10_000
     browser = _chromium()
     if browser is None:
         pytest.skip("no chromium installed (Debian package 'chromium'); the HTML was checked as text only")
+    # Load a copy of the page with a probe: the first script records every JavaScript error, the
+    # last (after the page's own) clicks headers of the first table and writes the row order after
+    # each click, and the errors, into the DOM that --dump-dom prints.
+    catch = ("<script>window.__errors = []; window.addEventListener('error', function (e) "
+             "{ window.__errors.push(String(e.message)); });</script>")
+    clicks = """<script>(function () {
+      var out = {errors: window.__errors};
+      try {
+        var t = document.querySelector('table.board');
+        var names = function () { return Array.from(t.tBodies[0].rows).map(function (r) { return r.cells[0].dataset.v; }); };
+        var click = function (label) {
+          Array.from(t.tHead.rows[0].cells).filter(function (h) { return h.textContent === label; })[0].click();
+          return names();
+        };
+        out.initial = names(); out.sum1 = click('SUM'); out.sum2 = click('SUM'); out.model = click('Model');
+      } catch (e) { out.errors.push('probe: ' + e); }
+      var pre = document.createElement('pre'); pre.id = 'probe'; pre.textContent = JSON.stringify(out);
+      document.body.appendChild(pre);
+    })();</script>"""
+    assert html.count("<head>") == 1 and html.count("</body>") == 1
+    probe = page.with_name("probe.html")
+    probe.write_text(html.replace("<head>", "<head>" + catch).replace("</body>", clicks + "</body>"))
     dom = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                           "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
-                          f"--user-data-dir={home / 'chrome'}", "--dump-dom", page.as_uri()],
+                          f"--user-data-dir={home / 'chrome'}", "--dump-dom", probe.as_uri()],
                          capture_output=True, text=True, timeout=120)
     assert dom.returncode == 0, dom.stderr[-1000:]
-    assert "SensorConstant" in dom.stdout and "HomographyCV" in dom.stdout and "<script>" in dom.stdout
+    import html as html_lib
+    import re
+
+    found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout, re.S)
+    assert found, "the probe did not run: " + dom.stdout[-500:]
+    got = json.loads(html_lib.unescape(found.group(1)))
+    assert got["errors"] == [], got["errors"]
+    by_sum = [r["name"] for r in sorted(recs, key=lambda r: r["score"]["metrics"]["sum"]["mean"])]
+    assert len({r["score"]["metrics"]["sum"]["mean"] for r in recs}) == 2, "distinct SUMs, so the order can change"
+    assert got["initial"] == by_sum and got["sum1"] == by_sum            # rendered by SUM; a first click: ascending
+    assert got["sum2"] == by_sum[::-1]                                   # a second click: descending
+    assert got["model"] == sorted(by_sum)                                # by name
 
 
 SMALL_TOML = 'd_model = 16\nlayers = 1\nheads = 2\nff = 32\ntoken_stride = 5\nepochs = 2\nprogress = false\n'
@@ -253,14 +323,14 @@ def test_train_then_evaluate_from_checkpoint(home: Path, tiny_dataset: Path, cap
     cfg = home / "small.toml"
     cfg.write_text(SMALL_TOML)
     ck = home / "ck"
-    code, out, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+    code, out, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data",
                          str(tiny_dataset), "--out", str(ck), "--config", str(cfg), "--seed", "1", "--no-progress")
     assert code == 0, err
     meta = json.loads((ck / "checkpoint.json").read_text())
     assert meta["model"] == "baselines.learned:OOSTraj" and meta["seed"] == 1 and len(meta["task_hash"]) == 64
     assert {p.name for p in ck.iterdir()} == {"checkpoint.json", "model.json", "weights.pt"}
     res = home / "res"
-    code, out, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, out, err = run(capsys, "evaluate", "--task", "tiny-test", "--data", str(tiny_dataset),
                          "--checkpoint", str(ck), "--results", str(res), "--n-boot", "20", "--no-progress")
     assert code == 0, err
     from_ck = read_record(next(res.glob("*.json")))
@@ -271,28 +341,28 @@ def test_train_then_evaluate_from_checkpoint(home: Path, tiny_dataset: Path, cap
     fitted = read_record(next(res2.glob("*.json")))
     assert fitted.score["metrics"]["sum"] == from_ck.score["metrics"]["sum"]
     # refusals, one line each, nothing written
-    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data",
                        str(tiny_dataset), "--out", str(ck), "--config", str(cfg), "--no-progress")
     assert code == 2 and "already exists" in err
-    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "evaluate", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--checkpoint", str(ck), "--model", "baselines.learned:Vanilla", "--results", str(res))
     assert code == 2 and "checkpoint of model 'baselines.learned:OOSTraj', not 'baselines.learned:Vanilla'" in err
     other = home / "other"
     shutil.copytree(ck, other)
     meta["task_hash"] = "0" * 64
     (other / "checkpoint.json").write_text(json.dumps(meta))
-    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "evaluate", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--checkpoint", str(other), "--results", str(res))
     assert code == 2 and "trained on data 000000000000" in err and err.count("\n") == 1
-    code, _, err = run(capsys, "evaluate", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "evaluate", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--checkpoint", str(home / "missing"), "--results", str(res))
     assert code == 2 and "checkpoint directory not found" in err
     bad = home / "bad.toml"
     bad.write_text(SMALL_TOML + "colour = 'red'\n")
-    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "synth-urban-static-mini", "--data",
+    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data",
                        str(tiny_dataset), "--out", str(home / "ck2"), "--config", str(bad), "--no-progress")
     assert code == 2 and "colour" in err and not (home / "ck2").exists()
-    code, _, err = run(capsys, "train", "baselines.geometric:HomographyCV", "--task", "synth-urban-static-mini", "--data",
+    code, _, err = run(capsys, "train", "baselines.geometric:HomographyCV", "--task", "tiny-test", "--data",
                        str(tiny_dataset), "--out", str(home / "ck3"), "--no-progress")
     assert code == 2 and "cannot be checkpointed" in err and not (home / "ck3").exists()
     assert len(list(res.glob("*.json"))) == 1
@@ -301,7 +371,7 @@ def test_train_then_evaluate_from_checkpoint(home: Path, tiny_dataset: Path, cap
 def test_run_plan_resumes_and_renders_tables(home: Path, tiny_dataset: Path, capsys) -> None:
     small = "{ d_model = 16, layers = 1, heads = 2, ff = 32, token_stride = 5, epochs = 1, progress = false"
     plan = home / "plan.toml"
-    plan.write_text(f'''tasks = ["synth-urban-static-mini"]
+    plan.write_text(f'''tasks = ["tiny-test"]
 seeds = [0, 1]
 [[model]]
 name = "Vanilla GRU"
@@ -318,7 +388,7 @@ rows = ["Vanilla GRU", "OOSTraj"]
 references = ["SensorConstant"]
 ''')
     res = home / "res"
-    data = f"synth-urban-static-mini={tiny_dataset}"
+    data = f"tiny-test={tiny_dataset}"
     code, out, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data, "--n-boot", "20",
                          "--no-progress")
     assert code == 0, err

@@ -3,6 +3,7 @@ deterministic, round-trip through checkpoints, and refuse what they cannot use."
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,9 @@ MODELS = [
 def test_fit_predict_and_batch_independence(windows, cls, cfg) -> None:
     train, test = windows
     model = cls(**cfg, **SMALL)
+    t0 = time.perf_counter()
     model.fit(train)
+    fit_s = time.perf_counter() - t0
     pred = validate_prediction(model.predict(test.inputs), test.inputs, cls.__name__)
     assert pred.denoised_box.shape == test.truth.box_obs.shape and pred.future_box.shape == test.truth.box_future.shape
     # Attention and recurrence run over time within a window: one window alone gets the same
@@ -48,7 +51,9 @@ def test_fit_predict_and_batch_independence(windows, cls, cfg) -> None:
     one = model.predict(test.subset(np.array([1])).inputs)
     np.testing.assert_allclose(one.future_box[0], pred.future_box[1], rtol=1e-4, atol=1e-3)
     np.testing.assert_allclose(one.denoised_box[0], pred.denoised_box[1], rtol=1e-4, atol=1e-3)
-    assert len(model.log.train_loss) == 3 and model.log.windows_per_s > 0
+    # 3 epochs over every training window, within the time the fit took seen from outside
+    assert len(model.log.train_loss) == 3 and 0 < model.log.seconds <= fit_s
+    assert model.log.windows_per_s == pytest.approx(3 * len(train) / model.log.seconds, rel=1e-9)
 
 
 def test_training_reduces_the_loss_and_beats_the_untrained_net(windows) -> None:
@@ -157,3 +162,48 @@ def test_projective_vpp_is_a_homography_with_size_over_depth() -> None:
     foot = 4 * np.tanh(np.array([box[0] + box[2] / 2, box[1] + box[3]]) / 4)
     size = 2 * np.tanh(box[2:] / 2)
     np.testing.assert_allclose(lin[0, 0].numpy(), [foot[0] - size[0] / 2, foot[1] - size[1], *size], rtol=1e-5)
+
+
+@pytest.mark.parametrize("cfg", [{"vpp": "linear"}, {"vpp": "projective"}, {"use_vpp": False}])
+def test_cpe_pools_only_the_context_slots_that_hold_an_agent(cfg) -> None:
+    from baselines.nets import Shape, Width
+    from baselines.tensors import Batch
+    from baselines.vpd import OOSTrajNet
+
+    shape = Shape(t_obs=20, t_pred=10, n_ctx=4, token_stride=5)
+    torch.manual_seed(0)
+    net = OOSTrajNet(shape, Width(16, 1, 2, 32, 0.0), **cfg)
+    with torch.no_grad():  # the output layers start at zero: give the CPE a say in the output
+        for layer in (net.cpe_out, net.mde_out):
+            torch.nn.init.normal_(layer.weight, std=0.3)
+            torch.nn.init.normal_(layer.bias, std=0.3)
+    net.eval()
+    B, N = 3, 4
+    mask = torch.tensor([[True, True, False, False], [True, True, True, False], [True, True, True, True]])
+    g = torch.Generator().manual_seed(1)
+    target, cs0, cb0 = torch.randn(B, 20, 2, generator=g), torch.randn(B, N, 20, 2, generator=g), \
+        0.3 * torch.randn(B, N, 20, 4, generator=g)
+
+    def batch(garbage_scale: float, seed: int) -> Batch:
+        """The same agents, with the empty (masked) slots filled with seeded garbage."""
+        gg = torch.Generator().manual_seed(seed)
+        empty = ~mask[:, :, None, None]
+        cs = torch.where(empty, garbage_scale * torch.randn(B, N, 20, 2, generator=gg), cs0)
+        cb = torch.where(empty, garbage_scale * torch.randn(B, N, 20, 4, generator=gg), cb0)
+        return Batch(target.clone(), torch.zeros(B, dtype=torch.long), cs, cb, mask.clone())
+
+    with torch.no_grad():
+        ref = net(batch(0.0, 0))
+        for scale, seed in ((5.0, 1), (50.0, 2)):
+            out = net(batch(scale, seed))
+            for a, b in zip(out, ref):
+                torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+        # window 0 holds 2 agents: the same output as a batch with only those 2 slots
+        b0 = batch(3.0, 3).take(torch.tensor([0]))
+        two = Batch(b0.target, b0.target_type, b0.ctx_sensor[:, :2], b0.ctx_box[:, :2], b0.ctx_mask[:, :2])
+        for a, b in zip(net(two), ref):
+            torch.testing.assert_close(a, b[:1], rtol=1e-5, atol=1e-5)
+        # while an agent that is there does change it
+        moved = batch(0.0, 0)
+        moved.ctx_box[0, 1] += 0.5
+        assert not torch.allclose(net(moved)[0][0], ref[0][0], atol=1e-4)

@@ -84,3 +84,55 @@ def test_bootstrap_drops_nan_per_metric() -> None:
     v = np.array([[1.0, np.nan], [3.0, 2.0]])
     a, b = cluster_bootstrap(v, np.array(["s0", "s1"]), n_boot=50)
     assert a.mean == 2.0 and a.n_windows == 2 and b.mean == 2.0 and b.n_windows == 1
+
+
+def test_centre_errors_of_boxes_of_different_sizes() -> None:
+    # centres (5, 10) and (25, 30): 20 sqrt(2) apart; the corners are (10, 10) apart, the far
+    # corners (30, 30): only the centre gives 28.28
+    pred = np.array([[[0.0, 0.0, 10.0, 20.0], [0.0, 0.0, 10.0, 20.0]]])
+    true = np.array([[[10.0, 10.0, 30.0, 40.0], [0.0, 0.0, 40.0, 10.0]]])
+    # second frame: centres (5, 10) and (20, 5): sqrt(225 + 25)
+    np.testing.assert_allclose(M.center_errors(pred, true), [[20 * 2 ** 0.5, 250 ** 0.5]])
+    np.testing.assert_allclose(M.ade(pred, true), [(20 * 2 ** 0.5 + 250 ** 0.5) / 2])
+    np.testing.assert_allclose(M.fde(pred, true), [250 ** 0.5])
+    modes = np.stack([pred, true], axis=1)
+    np.testing.assert_allclose(M.min_fde_k(modes, true), [0.0])
+
+
+def _released_mse(pred: np.ndarray, true: np.ndarray) -> float:
+    """The released code's figure for one window: ``nn.MSELoss()(pred / 2048, true / 2048) * 2048``."""
+    import torch
+
+    loss = torch.nn.MSELoss()
+    return float(loss(torch.from_numpy(pred / 2048.0), torch.from_numpy(true / 2048.0))) * 2048.0
+
+
+@pytest.mark.parametrize("t_pred", [100, 60])
+def test_paper_metrics_match_the_released_torch_mse_loss(t_pred: int) -> None:
+    import torch
+
+    from oostraj_bench.protocol import Prediction
+    from oostraj_bench.scoring import per_window
+    from oostraj_bench.windows import Truth
+
+    rng = np.random.default_rng(7)
+    B, T = 6, 100
+    obs = np.concatenate([rng.uniform(0, 1280, (B, T, 2)), rng.uniform(5, 300, (B, T, 2))], axis=-1)
+    fut = np.concatenate([rng.uniform(0, 1280, (B, t_pred, 2)), rng.uniform(5, 300, (B, t_pred, 2))], axis=-1)
+    scale = rng.uniform(1, 80, (B, 1, 1))
+    den = obs + rng.normal(0, 1, obs.shape) * scale + rng.normal(0, 10, (B, 1, 4))
+    pf = fut + rng.normal(0, 1, fut.shape) * scale * 2
+    ref_d = np.array([_released_mse(den[i], obs[i]) for i in range(B)])
+    # MSE-P: the released code scores its whole 200-step output against all 200 true boxes
+    ref_p = np.array([_released_mse(np.concatenate([den[i], pf[i]]), np.concatenate([obs[i], fut[i]])) for i in range(B)])
+    np.testing.assert_allclose(M.mse_d(den, obs), ref_d, rtol=1e-10)
+    np.testing.assert_allclose(M.mse_p(den, pf, obs, fut), ref_p, rtol=1e-10)
+    np.testing.assert_allclose(M.mse_p_future(pf, fut), [_released_mse(pf[i], fut[i]) for i in range(B)], rtol=1e-10)
+    nan = np.full((B, T, 2), np.nan)
+    truth = Truth(obs, fut, nan, np.full((B, t_pred, 2), np.nan), None, np.full(B, "fov", dtype=object), np.zeros(B))
+    pw = per_window(Prediction(den, pf), truth)
+    np.testing.assert_allclose(pw["sum"], ref_d + ref_p, rtol=1e-10)
+    # the mean over windows is the released figure over the whole batch (every window has T steps)
+    whole = float(torch.nn.MSELoss()(torch.from_numpy(den / 2048), torch.from_numpy(obs / 2048))) * 2048
+    assert pw["mse_d"].mean() == pytest.approx(whole, rel=1e-10)
+    assert 0.01 < ref_d.min() and ref_p.max() < 1e3 and np.ptp(ref_p) > 1.0, "non-trivial values"

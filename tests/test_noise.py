@@ -121,3 +121,18 @@ def test_multipath_near_buildings_raises_the_outlier_rate_only_there() -> None:
     assert abs(rates[0] - expect[0]) < 0.005 and abs(rates[1] - expect[1]) < 0.003 and rates[1] == rates[2]
     with pytest.raises(ConfigError, match="noise.gps.multipath_factor"):
         GpsNoiseConfig(multipath_factor=0.5)
+
+
+def test_gauss_markov_starts_from_its_stationary_distribution() -> None:
+    # The bias is stationary from the first fix: Var b[k] = sigma**2 at k = 0, 1, 2 (not 0, nor
+    # sigma**2 (1 - phi**2 k) as a process started at zero would have), over many independent draws.
+    sigma, tau = 1.5, 30.0
+    b = gauss_markov(3, 1.0, sigma, tau, np.random.default_rng(0), dims=40_000)
+    np.testing.assert_allclose(b.var(axis=1), sigma ** 2, rtol=0.05)
+    np.testing.assert_allclose(b.mean(axis=1), 0.0, atol=0.05)
+    firsts = np.array([gauss_markov(2, 1.0, sigma, tau, np.random.default_rng(s))[0] for s in range(2000)])
+    np.testing.assert_allclose(firsts.var(axis=0), sigma ** 2, rtol=0.1)
+    # so is the GPS error of the first fix of a track (no white noise, no outliers here)
+    cfg = GpsNoiseConfig(sigma_white_m=0.0, sigma_bias_m=sigma, outlier_prob=0.0, dropout_prob=0.0)
+    first = np.array([sample_gps_errors(5, cfg, np.random.default_rng(s))[0][0] for s in range(2000)])
+    np.testing.assert_allclose(first.var(axis=0), sigma ** 2, rtol=0.1)

@@ -166,6 +166,52 @@ def test_jrdb_import_labels_occlusion_timestamps_and_noise(tmp_path: Path) -> No
     np.testing.assert_allclose(np.diff(t), 1 / 15)
 
 
+def test_jrdb_import_gives_the_fixtures_positions_and_boxes(tmp_path: Path) -> None:
+    from real_fixtures import fake_box
+
+    root = write_jrdb(tmp_path / "jrdb", seqs=("bytes-cafe-2019-02-07_0",), n_frames=60)
+    import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+    ds = read_dataset(tmp_path / "ds")
+    occl = [0.0, 0.25, 0.75, 1.0]
+    for j in range(3):
+        tr = _agent(ds, "bytes-cafe-2019-02-07_0", f"pedestrian:{j + 1}")
+        f = tr["frame"]
+        assert f.tolist() == list(range(60))
+        # what the fixture wrote for this pedestrian on frame f: 3D centre (cx, cy), 2D [x, y, w, h]
+        xy = subject_enu(j, f / 15.0) - np.array([10.0, 5.0])
+        assert j == 2 or np.abs(xy[:, 0] - xy[:, 1]).min() > 4.0  # cx far from cy (pedestrian 3 starts at cx = cy)
+        for col in ("sensor", "sensor_nearest", "world"):
+            np.testing.assert_allclose(np.stack([tr[f"{col}_x"], tr[f"{col}_y"]], 1), xy, atol=1e-5, err_msg=col)
+        box = np.stack([tr["box_x"], tr["box_y"], tr["box_w"], tr["box_h"]], 1)
+        np.testing.assert_allclose(box, fake_box(xy), atol=1e-3)
+        occ = np.array([0.0 if j < 2 else occl[(k // 20) % 4] for k in f])
+        np.testing.assert_allclose(tr["occlusion"], occ)
+        np.testing.assert_array_equal(tr["visible"], occ <= 0.25)
+
+
+def test_vifi_import_gives_the_fixtures_boxes_and_positions(tmp_path: Path) -> None:
+    from real_fixtures import SUBJECTS, fake_box
+
+    root = tmp_path / "vifi"
+    start = dt.datetime(2021, 10, 4, 14, 28, 3, 250000, tzinfo=NY)
+    write_vifi_sequence(root, "20211004_142803", start, 60)
+    import_vifi(root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
+    ds = read_dataset(tmp_path / "ds")
+    # the GPS origin is the mean of all phones' fixes (1 Hz, from 2 s before to 2 s after the frames)
+    tg = np.arange(-2.0, 60 * 0.1 + 2.0, 1.0)
+    origin = np.mean([subject_enu(j, tg) for j in range(3)], axis=(0, 1))
+    for j, s in enumerate(SUBJECTS):
+        tr = _agent(ds, "20211004_142803", s)
+        t = tr["frame"] * 0.1
+        np.testing.assert_allclose(tr["t"], t, atol=1e-5)
+        xy = subject_enu(j, t)
+        # VoTT's boundingBox {left, top, width, height} (left != top, width != height) as [x, y, w, h]
+        box = np.stack([tr["box_x"], tr["box_y"], tr["box_w"], tr["box_h"]], 1)
+        np.testing.assert_allclose(box, fake_box(xy), atol=1e-3)
+        assert (np.abs(box[:, 0] - box[:, 1]) > 100).all() and (box[:, 3] == 2 * box[:, 2]).all()
+        np.testing.assert_allclose(np.stack([tr["sensor_x"], tr["sensor_y"]], 1), xy - origin, atol=0.02)
+
+
 def test_jrdb_bad_input(tmp_path: Path) -> None:
     root = write_jrdb(tmp_path / "jrdb", seqs=("a",))
     p2 = root / "labels" / "labels_2d_stitched" / "a.json"
@@ -192,7 +238,9 @@ def test_restricted_unpickler_admits_arrays_and_tensors_only(tmp_path: Path) -> 
     for proto in (2, 4, 5):
         (tmp_path / "ok.pkl").write_bytes(pickle.dumps(ok, protocol=proto))
         back = load_restricted(tmp_path / "ok.pkl")
-        np.testing.assert_array_equal(back["a"], ok["a"]) and torch.testing.assert_close(back["b"][0], ok["b"][0])
+        np.testing.assert_array_equal(back["a"], ok["a"])
+        torch.testing.assert_close(back["b"][0], ok["b"][0])
+        assert back["b"][1:] == [3, "x"] and back["c"] == np.float32(1.5) and isinstance(back["c"], np.float32)
     (tmp_path / "evil.pkl").write_bytes(pickle.dumps({"x": _Evil()}))
     cwd = os.getcwd()
     os.chdir(tmp_path)
@@ -207,7 +255,14 @@ def test_restricted_unpickler_admits_arrays_and_tensors_only(tmp_path: Path) -> 
         load_restricted(tmp_path / "t.pkl")
 
 
+def _tree_digest(root: Path) -> dict[str, str]:
+    import hashlib
+
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
 def test_export_then_import_the_paper_pickle(tmp_path: Path, tiny_dataset: Path) -> None:
+    before = _tree_digest(tiny_dataset)
     n = export_oostraj_pkl(tiny_dataset, tmp_path / "vifi_data.pkl", length=40, stride=20)
     raw = load_restricted(tmp_path / "vifi_data.pkl")
     assert set(raw) == {"video", "timestamp", "bbx", "imu", "nearst_gps", "interl_gps"} and len(raw["bbx"]) == n > 0
@@ -215,9 +270,20 @@ def test_export_then_import_the_paper_pickle(tmp_path: Path, tiny_dataset: Path)
     assert raw["imu"][0].shape == (40, 3, 19) and raw["interl_gps"][0].shape == (40, 3, 2)
     lat = raw["interl_gps"][0][..., 0]
     assert 40.4 < float(lat.min()) and float(lat.max()) < 40.6  # degrees about the Vi-Fi site
-    # boxes as [left, top, height, width]: pedestrians are taller than wide
+    # boxes as [left, top, height, width]: each subject's are its source boxes with w and h swapped
     b = raw["bbx"][0]
     ds = read_dataset(tiny_dataset)
+    src = ds.tracks.filter(pc.equal(ds.tracks.column("scene_id"), raw["video"][0])).to_pandas()
+    types = dict(zip(ds.agents.column("agent_id").to_pylist(), ds.agents.column("type").to_pylist()))
+    first = src[src["frame"] == src["frame"].min()]
+    for j in range(3):
+        hit = first[np.isclose(first["box_x"], float(b[0, j, 0])) & np.isclose(first["box_y"], float(b[0, j, 1]))]
+        assert len(hit) == 1, j
+        aid = hit["agent_id"].iloc[0]
+        tr = src[src["agent_id"] == aid].sort_values("frame").iloc[:40]
+        np.testing.assert_allclose(b[:, j].numpy(), tr[["box_x", "box_y", "box_h", "box_w"]].to_numpy(), rtol=1e-6)
+        if types[aid] == "pedestrian":
+            assert (b[:, j, 2] > b[:, j, 3]).all(), "a pedestrian is taller than wide"
     # and back into the schema: one scene per window, the released split (80% test)
     cfg = import_config("vifi")
     cfg["windows"] = {**cfg["windows"], "t_obs": 20, "t_pred": 20}
@@ -227,7 +293,7 @@ def test_export_then_import_the_paper_pickle(tmp_path: Path, tiny_dataset: Path)
     w0 = _agent(back, "w00000", "subject0")
     np.testing.assert_allclose(w0["box_w"], b[:, 0, 3].numpy(), rtol=1e-5)
     np.testing.assert_allclose(w0["box_h"], b[:, 0, 2].numpy(), rtol=1e-5)
-    assert ds.meta.name  # the source dataset is untouched
+    assert _tree_digest(tiny_dataset) == before, "the source dataset is untouched"
     # the released preprocessing's defect (every subject the same stream) is detected
     raw["interl_gps"] = [g[:, :1].repeat(1, 3, 1) for g in raw["interl_gps"]]
     (tmp_path / "same.pkl").write_bytes(pickle.dumps(raw))
@@ -243,16 +309,20 @@ def test_cli_import_evaluate_and_refusals(tmp_path: Path, capsys, monkeypatch) -
     monkeypatch.setenv("OOSTRAJ_HOME", str(tmp_path / "home"))
     root = write_vifi(tmp_path / "vifi", n_sequences=3)
     cfg = tmp_path / "vifi.toml"
-    cfg.write_text('[task]\nname = "vifi-clean"\nseed = 1\n[protocol]\nname = "clean"\nsplit_fractions = [0.34, 0.0, 0.66]\n'
-                   '[source]\nkind = "vifi"\n[windows]\nt_obs = 20\nt_pred = 20\nstride = 10\nmax_context = 2\n'
-                   'min_context = 2\nprotocol = "masked"\n')
+    body = ('seed = 1\n[protocol]\nname = "clean"\nsplit_fractions = [0.34, 0.0, 0.66]\n'
+            '[source]\nkind = "vifi"\n[windows]\nt_obs = 20\nt_pred = 20\nstride = 10\nmax_context = 2\n'
+            'min_context = 2\nprotocol = "masked"\n')
+    cfg.write_text('[task]\nname = "vifi-clean"\n' + body)  # an edited config under the official name: refused
+    assert main(["import", "vifi", str(root), "--out", str(tmp_path / "ds"), "--config", str(cfg), "--no-progress"]) == 2
+    assert "a registered task, but its config" in capsys.readouterr().err and not (tmp_path / "ds").exists()
+    cfg.write_text('[task]\nname = "vifi-small"\n' + body)  # a custom task, with its own name
     assert main(["import", "vifi", str(root), "--out", str(tmp_path / "ds"), "--config", str(cfg), "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "task vifi-clean" in out
-    code = main(["evaluate", "--task", "vifi-clean", "--data", str(tmp_path / "ds"), "--model",
+    assert "task vifi-small" in out
+    code = main(["evaluate", "--data", str(tmp_path / "ds"), "--model",  # the dataset names its (unregistered) task
                  "baselines.constant:SensorConstant", "--results", str(tmp_path / "res"), "--n-boot", "20", "--no-progress"])
     assert code == 0, capsys.readouterr().err
-    assert "vifi-clean SensorConstant seed 0: SUM" in capsys.readouterr().out
+    assert "vifi-small SensorConstant seed 0: SUM" in capsys.readouterr().out
     assert main(["evaluate", "--task", "vifi-paper", "--model", "baselines.constant:SensorConstant"]) == 2
     assert "oostraj import vifi ROOT --out DIR --protocol paper" in capsys.readouterr().err
     cfg.write_text(cfg.read_text() + "[extra]\nx = 1\n")

@@ -53,7 +53,7 @@ def test_oracle_is_near_exact_without_noise_and_beats_the_baselines(synth_path: 
                                                                    "rate_hz": 10.0}, {"pedestrian": 0.01}), w.inputs, "o")
     assert M.ade(pred.denoised_box, w.truth.box_obs).max() < 3.0
     assert M.ade(pred.future_box, w.truth.box_future).max() < 3.0
-    task = load_task("synth-urban-static-mini", data=tiny_dataset, progress=False)
+    task = load_task("tiny-test", data=tiny_dataset, progress=False)
     oracle = evaluate_oracle(task, n_boot=20)
     assert oracle.reference and oracle.name.startswith("Oracle")
     # The tiny task's single test scene has its targets a few metres from the pole, where GPS

@@ -17,7 +17,7 @@ from oostraj_bench.results import read_record
 
 @pytest.fixture(scope="module")
 def task(tiny_dataset: Path):
-    return load_task("synth-urban-static-mini", data=tiny_dataset, progress=False)
+    return load_task("tiny-test", data=tiny_dataset, progress=False)
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -38,7 +38,7 @@ def _write_npz(path: Path, task, pred, order=None, **override) -> Path:
 
 def test_export_inputs_has_no_truth(task, tiny_dataset: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "inputs.npz"
-    code, msg, err = run(capsys, "export-inputs", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, msg, err = run(capsys, "export-inputs", "--task", "tiny-test", "--data", str(tiny_dataset),
                          "--out", str(out), "--no-progress")
     assert code == 0, err
     with np.load(out, allow_pickle=False) as z:
@@ -55,7 +55,7 @@ def test_a_shuffled_npz_and_a_parquet_file_score_like_the_harness(task, tiny_dat
     ref.score["metrics"].pop("world_ade_d")  # the file carries no denoised world track
     order = np.random.default_rng(0).permutation(len(task.test))
     f = _write_npz(tmp_path / "mine.npz", task, pred, order)
-    code, out, err = run(capsys, "score", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, out, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                          "--predictions", str(f), "--results", str(tmp_path / "r"), "--n-boot", "50", "--no-progress")
     assert code == 0, err
     rec = read_record(next((tmp_path / "r").glob("*.json")))
@@ -67,7 +67,7 @@ def test_a_shuffled_npz_and_a_parquet_file_score_like_the_harness(task, tiny_dat
                       "future_box": pa.array(list(pred.future_box.reshape(B, -1)))})
     table = table.replace_schema_metadata({"task_hash": task.dataset.meta.content_hash})
     pq.write_table(table, tmp_path / "mine.parquet")
-    code, _, err = run(capsys, "score", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--predictions", str(tmp_path / "mine.parquet"), "--results", str(tmp_path / "r2"),
                        "--n-boot", "50", "--no-progress")
     assert code == 0, err
@@ -99,18 +99,18 @@ def test_malformed_prediction_files_are_refused_one_line_each(task, tiny_dataset
             np.savez(f, **arrays, **kw)
         else:
             _write_npz(f, task, pred, order, **kw)
-        code, _, err = run(capsys, "score", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+        code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                            "--predictions", str(f), "--results", str(tmp_path / "r"), "--no-progress")
         assert code == 2 and match in err and err.count("\n") == 1, (name, err)
     bad = tmp_path / "truncated.npz"
     bad.write_bytes((tmp_path / "nan.npz").read_bytes()[:100])
-    code, _, err = run(capsys, "score", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--predictions", str(bad), "--no-progress")
     assert code == 2 and "not a readable .npz file" in err
     pickled = tmp_path / "pickled.npz"
     np.savez(pickled, task_hash=np.array(task.dataset.meta.content_hash), window_id=np.array(list(ids), dtype=object),
              denoised_box=pred.denoised_box, future_box=pred.future_box)
-    code, _, err = run(capsys, "score", "--task", "synth-urban-static-mini", "--data", str(tiny_dataset),
+    code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--predictions", str(pickled), "--no-progress")
     assert code == 2 and "without pickle" in err
     assert not (tmp_path / "r").exists() or not list((tmp_path / "r").glob("*.json"))

@@ -106,3 +106,53 @@ def test_masked_protocol_targets_visible_agents_and_keeps_them_out_of_the_contex
         assert not np.isin(w.truth.box_obs[i], ctx).any()
     with pytest.raises(ConfigError, match="windows.protocol"):
         WindowSpec(protocol="hidden")
+
+
+def _eligibility_scene() -> dict:
+    """One scene of 40 frames (windows of 10 + 10 frames every 10: starts 0, 10, 20) in which
+    each would-be target breaks exactly one eligibility rule, or sits exactly on its boundary."""
+    from hand_data import Agent, H, W
+
+    return {
+        # context: visible on every frame, in the image
+        "ctx:0": Agent((300.0, 400.0), visible=True), "ctx:1": Agent((600.0, 400.0), visible=True),
+        "ctx:2": Agent((900.0, 400.0), visible=True),
+        "hidden": Agent((640.0, 360.0)),                 # in the image, never visible: always a target
+        # the extended image plane: x in [-W, 2W], y in [-H, 2H] (W = 1280 != H = 720)
+        "far_x": Agent((2000.0, 360.0)), "neg_x": Agent((-1000.0, 360.0)),      # inside: targets
+        "edge_x": Agent((2.0 * W, 360.0)), "edge_y": Agent((640.0, 2.0 * H)),    # on the boundary: targets
+        "over_x": Agent((2.0 * W + 10, 360.0)), "over_y": Agent((640.0, 2.0 * H + 10)),   # just outside
+        "far_y": Agent((640.0, 1800.0)), "neg_y": Agent((640.0, -1000.0)),       # outside in y only
+        # visible on one frame only: the last observed frame of window 0 / the first of window 10
+        "peek_last": Agent((640.0, 300.0), visible=[9]), "peek_first": Agent((640.0, 300.0), visible=[10]),
+        # no box (behind the camera) on frame 19: the last future frame of window 0
+        "nan_future": Agent((640.0, 200.0), nan_frames=(19,)),
+        # only the box height unknown on frame 29: the last future frame of window 10
+        "nan_h": Agent((640.0, 200.0), nan_frames=(29,), nan_cols=(3,)),
+        # exists on frames 0..34 only
+        "short": Agent((640.0, 200.0), frames=range(35)),
+    }
+
+
+def test_eligibility_rules_on_a_hand_made_scene(tmp_path: Path) -> None:
+    from hand_data import H, W, boxes, write_hand_dataset
+
+    scene = _eligibility_scene()
+    ds = read_dataset(write_hand_dataset(tmp_path / "d", {"s0000": scene}, {"test": ["s0000"]}, n_frames=40))
+    spec = WindowSpec(t_obs=10, t_pred=10, stride=10, max_context=3, min_context=2)
+    w = build_windows(ds, "test", spec, seed=0)
+    got = {s: set() for s in (0, 10, 20)}
+    for s, a in zip(w.inputs.start.tolist(), w.inputs.target_id.tolist()):
+        got[s].add(a)
+    always = {"hidden", "far_x", "neg_x", "edge_x", "edge_y"}
+    assert got[0] == always | {"peek_first", "nan_h", "short"}
+    assert got[10] == always | {"peek_last", "short"}
+    assert got[20] == always | {"peek_last", "peek_first", "nan_future"}
+    # every window's context is the three visible agents, and its truth is the target's own boxes
+    assert (w.inputs.context_mask.sum(axis=1) == 3).all()
+    for i, (s, a) in enumerate(zip(w.inputs.start.tolist(), w.inputs.target_id.tolist())):
+        b = boxes(scene[a], 40)
+        np.testing.assert_array_equal(w.truth.box_obs[i], b[s:s + 10].astype(np.float32))
+        np.testing.assert_array_equal(w.truth.box_future[i], b[s + 10:s + 20].astype(np.float32))
+        cx, cy = scene[a].centre  # in the image but not visible: hidden by others (occlusion 0.8)
+        assert w.truth.reason[i] == ("occlusion" if 0 <= cx < W and 0 <= cy < H else "fov"), a

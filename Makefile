@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 DEMO    := runs/demo
 export OOSTRAJ_HOME ?= $(CURDIR)/runs/cache
 
-.PHONY: demo test bench bench-paper leaderboard clean
+.PHONY: demo test bench bench-paper leaderboard leaderboard-v1 clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -15,20 +15,21 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# Generate the mini task, evaluate the baselines, train a small OOSTraj model, print the board.
+# Generate the v2 mini task, evaluate the floors and the geometric baselines, score the true-camera
+# reference, train a small OOSTraj model, print the board.
+MINI := synth-urban-static-v2-mini
 demo: $(STAMP)
 	rm -rf $(DEMO)/results
 	$(BIN)/oostraj tasks
-	$(BIN)/oostraj generate synth-urban-static-mini --out $(DEMO)/data --overwrite
-	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
-		--model baselines.geometric:HomographyCV
-	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
-		--model baselines.constant:SensorConstant
-	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
-		--model baselines.calibrated:CalibratedPinhole
-	$(BIN)/oostraj train baselines.learned:OOSTraj --task synth-urban-static-mini --data $(DEMO)/data \
+	$(BIN)/oostraj generate $(MINI) --out $(DEMO)/data --overwrite
+	for m in baselines.constant:MeanBox baselines.constant:ContextMean baselines.geometric:HomographyCV \
+		baselines.constant:SensorConstant baselines.calibrated:CalibratedPinhole; do \
+		$(BIN)/oostraj evaluate --data $(DEMO)/data --results $(DEMO)/results --model $$m || exit 1; \
+	done
+	$(BIN)/oostraj reference --data $(DEMO)/data --results $(DEMO)/results
+	$(BIN)/oostraj train baselines.learned:OOSTraj --data $(DEMO)/data \
 		--out $(DEMO)/oostraj --overwrite --config baselines/configs/oostraj_demo.toml
-	$(BIN)/oostraj evaluate --task synth-urban-static-mini --data $(DEMO)/data --results $(DEMO)/results \
+	$(BIN)/oostraj evaluate --data $(DEMO)/data --results $(DEMO)/results \
 		--checkpoint $(DEMO)/oostraj --name OOSTraj
 	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md --html $(DEMO)/index.html
 	cat $(DEMO)/leaderboard.md
@@ -39,18 +40,34 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 	$(BIN)/python benchmarks/training.py
+	$(BIN)/python benchmarks/windows.py
+	$(BIN)/python benchmarks/batch_check.py
 
 # The default OOSTraj config against the paper-size one, trained for the same 5 minutes each.
 bench-paper: $(STAMP)
 	$(BIN)/python benchmarks/training.py --paper-budget 5
 
-# Regenerate the published board: synth-urban-static-v1 with every geometric baseline and the
-# oracle, the other v1 tasks with the two main geometric baselines and the oracle, then the
-# paper's Tables 1-3 (18 learned models x 2 tasks x 3 seeds; resumable: models
-# with a record for the current data are skipped, so delete leaderboard/results to redo them).
+# Regenerate the published board. The v2 tasks (issue 11: leak-free windows, per-window protocol,
+# distinct cameras): the floors, the geometric baselines and the default OOSTraj (3 seeds) of
+# baselines/configs/board_v2.toml (resumable: entries with a record for the task's current data are
+# skipped), then the true-camera reference of each task; the v1 records stay on the board,
+# marked deprecated. `make leaderboard-v1` redoes the v1 records.
+V2_PLAN := baselines/configs/board_v2.toml
+V2_TASKS := synth-urban-static-v2 synth-urban-masked-v2 synth-urban-static-calib-v2
 PLAN := baselines/configs/paper_tables.toml
-OTHER_TASKS := synth-urban-masked-v1 synth-urban-ego-v1 synth-highway-ego-v1
 leaderboard: $(STAMP)
+	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2
+	for t in $(V2_TASKS); do \
+		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
+	done
+	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
+		--plan $(PLAN)
+
+# The v1 board: synth-urban-static-v1 with every geometric baseline and the reference, the other
+# v1 tasks with the two main geometric baselines and the reference, then the paper's Tables 1-3
+# (18 learned models x 4 tasks x 3 seeds; resumable).
+OTHER_TASKS := synth-urban-masked-v1 synth-urban-ego-v1 synth-highway-ego-v1
+leaderboard-v1: $(STAMP)
 	$(BIN)/oostraj generate synth-urban-static-v1 --workers 2 --out runs/v1 --overwrite
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.geometric:HomographyCV
@@ -66,15 +83,13 @@ leaderboard: $(STAMP)
 		--name SensorConstant-position
 	$(BIN)/oostraj evaluate --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results \
 		--model baselines.kalman:KalmanHomography
-	$(BIN)/oostraj oracle --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
+	$(BIN)/oostraj reference --task synth-urban-static-v1 --data runs/v1 --results leaderboard/results
 	for t in $(OTHER_TASKS); do \
 		$(BIN)/oostraj evaluate --task $$t --workers 2 --results leaderboard/results --model baselines.calibrated:CalibratedPinhole && \
 		$(BIN)/oostraj evaluate --task $$t --results leaderboard/results --model baselines.geometric:HomographyCV && \
-		$(BIN)/oostraj oracle --task $$t --results leaderboard/results || exit 1; \
+		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
 	done
 	$(BIN)/oostraj run-plan $(PLAN) --results leaderboard/results --data synth-urban-static-v1=runs/v1 --workers 2
-	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
-		--plan $(PLAN)
 
 clean:
 	rm -rf runs $(VENV)

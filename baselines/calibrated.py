@@ -10,6 +10,12 @@ pose that remains (ground position, yaw, pitch: 4 parameters instead of the free
 from each test window's context pairs, by robust least squares, and proceeds as
 :class:`baselines.geometric.HomographyCV`: polynomial smoothing, constant velocity, boxes sized
 from the context.
+
+On the ``-calib`` track, where ``inputs.calib_sensor`` is not None, a window also carries a
+causal calibration history: (sensor, box) pairs of other agents seen by the same camera in the
+seconds before the window. Those pairs join the context pairs in every camera fit of that window
+(the rig fits of ``fit`` and the pose fit of ``predict``): the fair form of pooling a scene's
+windows. Without a history (None) the model is exactly the one above.
 """
 
 from __future__ import annotations
@@ -127,8 +133,28 @@ class CalibratedPinhole:
         dst = box_feet(inputs.context_box[b, m, ::k].astype(np.float64)).reshape(-1, 2)
         return src, dst
 
+    @staticmethod
+    def _calib_pairs(inputs: Inputs, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Window ``b``'s calibration pairs: sensor (P, 2) m and box feet (P, 2) px where
+        ``calib_mask`` (B, M, Tc) holds; none where the inputs carry no calibration history."""
+        sensor = inputs.calib_sensor
+        if sensor is None:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        m = np.asarray(inputs.calib_mask[b], bool)                             # (M, Tc)
+        src = sensor[b][m].astype(np.float64)                                  # (P, 2)
+        dst = box_feet(inputs.calib_box[b][m].astype(np.float64))              # (P, 2)
+        return src, dst
+
+    def _window_pairs(self, inputs: Inputs, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Context pairs then calibration pairs of window ``b``: (P, 2) m and (P, 2) px."""
+        (src, dst), (cs, cd) = self._pairs(inputs, b), self._calib_pairs(inputs, b)
+        if not len(cs):
+            return src, dst
+        return np.concatenate([src, cs]), np.concatenate([dst, cd])
+
     def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
-        """Learn the rig: medians over training windows of pinhole fits to context + target pairs."""
+        """Learn the rig: medians over training windows of pinhole fits to context + target pairs
+        (and calibration-history pairs where the windows carry them)."""
         rng = np.random.default_rng(self.seed)
         idx = np.sort(rng.choice(len(train), min(self.calib_windows, len(train)), replace=False))
         size = train.inputs.image_size
@@ -136,7 +162,7 @@ class CalibratedPinhole:
         target_feet = box_feet(train.truth.box_obs[:, ::k].astype(np.float64))
         focal, height, pitch, resid = [], [], [], []
         for b in idx:
-            src, dst = self._pairs(train.inputs, b)
+            src, dst = self._window_pairs(train.inputs, b)
             src = np.concatenate([src, train.inputs.target_sensor[b, ::k].astype(np.float64)])
             dst = np.concatenate([dst, target_feet[b]])
             fit = pinhole_camera(src, dst, size, refine=True)
@@ -164,7 +190,7 @@ class CalibratedPinhole:
         prior = (self.pitch_rad, self.pitch_weight) if self.pitch_prior else None
         H = window_homographies(inputs, "dlt")  # the fallback where a pose fit fails
         for b in range(len(inputs)):
-            src, dst = self._pairs(inputs, b)
+            src, dst = self._window_pairs(inputs, b)
             pose = fit_pose(src, dst, self.focal_px, self.height_m, size, prior)
             if pose is not None:
                 H[b] = rig_homography(pose, self.focal_px, self.height_m, size)

@@ -1,9 +1,15 @@
-"""``SensorConstant``: constant position or constant velocity in sensor space, no denoising.
+"""Constant predictors: the raw sensor track held or continued, and the floors of every board.
 
-The raw sensor track is projected through the per-window homography estimated from the context
-pairs (as in :mod:`baselines.geometric`); the future holds the last sensor position
-(``mode="position"``) or continues the velocity of the last ``velocity_window`` raw samples
-(``mode="velocity"``). It shows what the sensor alone gives once mapped into the image.
+``SensorConstant``: constant position or constant velocity in sensor space, no denoising. The raw
+sensor track is projected through the per-window homography estimated from the context pairs (as
+in :mod:`baselines.geometric`); the future holds the last sensor position (``mode="position"``) or
+continues the velocity of the last ``velocity_window`` raw samples (``mode="velocity"``). It shows
+what the sensor alone gives once mapped into the image.
+
+The **floors** ignore the target's sensor track entirely, so a model that does not beat them does
+not use it: ``MeanBox`` predicts the training split's mean target box of the target's agent type
+on every frame; ``ContextMean`` the mean of the window's context agents' last observed boxes.
+Both predict each window from its own ``Inputs`` alone.
 """
 
 from __future__ import annotations
@@ -48,3 +54,72 @@ class SensorConstant:
         future = extrapolate(raw[:, -1], v, inputs.horizon, inputs.dt)
         den, fut = render_boxes(inputs, H, raw, future)
         return Prediction(denoised_box=den, future_box=fut, denoised_world=raw)
+
+
+def _mean_box(boxes: np.ndarray) -> np.ndarray:
+    """(4,) mean of boxes (..., 4) px over their finite rows (NaN where none is finite)."""
+    rows = boxes.reshape(-1, 4).astype(np.float64)
+    rows = rows[np.isfinite(rows).all(axis=1)]
+    return rows.mean(axis=0) if len(rows) else np.full(4, np.nan)
+
+
+def _constant_prediction(box: np.ndarray, inputs: Inputs) -> Prediction:
+    """``box`` (B, 4) px on every observation and future frame of ``inputs``; no world track."""
+    T, Tp = inputs.target_sensor.shape[1], inputs.horizon
+    return Prediction(denoised_box=np.repeat(box[:, None, :], T, axis=1),
+                      future_box=np.repeat(box[:, None, :], Tp, axis=1))
+
+
+class MeanBox:
+    """Floor: the training split's mean target box per agent type, on every frame.
+
+    ``fit`` averages the training windows' true boxes (``truth.box_obs`` and ``box_future``, all
+    frames) per target agent type, and over all types for a type unseen in training.
+    ``predict`` reads only ``inputs.target_type``.
+    """
+
+    def __init__(self) -> None:
+        self.per_type: dict[str, np.ndarray] = {}
+        self.overall: np.ndarray | None = None
+
+    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
+        """Mean true box (4,) px per target type over the training windows' 200 frames."""
+        boxes = np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1)   # (B, T + Tp, 4)
+        types = train.inputs.target_type
+        self.overall = _mean_box(boxes)
+        if not np.isfinite(self.overall).all():
+            raise ValueError("MeanBox: the training split has no finite target box")
+        self.per_type = {str(k): _mean_box(boxes[types == k]) for k in sorted(set(types.tolist()))}
+
+    def predict(self, inputs: Inputs) -> Prediction:
+        if self.overall is None:
+            raise RuntimeError("MeanBox: predict() before fit()")
+        box = np.array([self.per_type.get(str(t), self.overall) for t in inputs.target_type], np.float64).reshape(-1, 4)
+        return _constant_prediction(box, inputs)
+
+
+class ContextMean:
+    """Floor: the mean of the window's context agents' boxes at the last observation frame, on every frame.
+
+    Only the context slots where ``context_mask`` is True count. A window without any context
+    agent gets the training split's mean target box (the one number ``fit`` learns).
+    """
+
+    def __init__(self) -> None:
+        self.fallback: np.ndarray | None = None
+
+    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
+        """The fallback box (4,) px: the mean true target box over the training windows."""
+        self.fallback = _mean_box(np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1))
+        if not np.isfinite(self.fallback).all():
+            raise ValueError("ContextMean: the training split has no finite target box")
+
+    def predict(self, inputs: Inputs) -> Prediction:
+        if self.fallback is None:
+            raise RuntimeError("ContextMean: predict() before fit()")
+        last = inputs.context_box[:, :, -1, :].astype(np.float64)                  # (B, N, 4)
+        mask = np.asarray(inputs.context_mask, bool)                               # (B, N)
+        n = mask.sum(axis=1)                                                       # (B,)
+        total = np.where(mask[..., None], last, 0.0).sum(axis=1)                   # masked slots never enter
+        box = np.where(n[:, None] > 0, total / np.maximum(n, 1)[:, None], self.fallback[None, :])
+        return _constant_prediction(box, inputs)

@@ -118,13 +118,15 @@ def bench_scoring(n: int = 100_000, T: int = 100, n_scenes: int = 200) -> dict[s
         context_sensor=np.zeros((n, N, T, 2), np.float32), context_box=np.zeros((n, N, T, 4), np.float32),
         context_mask=rng.random((n, N)) < 0.8, context_type=np.full((n, N), "pedestrian", dtype=object),
         dt=0.1, horizon=T, image_size=(1280, 720),
-        scene_id=np.array([f"s{i % n_scenes:04d}" for i in range(n)], dtype=object),
-        start=np.zeros(n, np.int64), target_id=np.array([str(i) for i in range(n)], dtype=object),
+        window_id=np.array([f"{i:016x}" for i in range(n)], dtype=object),
     )
     truth = Truth(box_obs=box[:, :T], box_future=box[:, T:], world_obs=np.zeros((n, T, 2), np.float32),
                   world_future=np.zeros((n, T, 2), np.float32), camera_P=None,
                   reason=rng.choice(np.array(["fov", "range", "occlusion"], dtype=object), n),
-                  noise_rms=rng.uniform(0, 6, n))
+                  noise_rms=rng.uniform(0, 6, n),
+                  scene_id=np.array([f"s{i % n_scenes:04d}" for i in range(n)], dtype=object),
+                  start=np.zeros(n, np.int64), target_id=np.array([str(i) for i in range(n)], dtype=object),
+                  context_id=np.full((n, N), "", dtype=object))
     p = Prediction(pred[:, :T].astype(np.float64), pred[:, T:].astype(np.float64))
     t0 = time.perf_counter()
     score(p, inputs, truth, n_boot=1000)

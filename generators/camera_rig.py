@@ -1,5 +1,11 @@
-"""Camera rigs for synthetic scenes: a pole-mounted static camera at an intersection, or a camera
+"""Camera rigs for synthetic scenes: a pole-mounted static camera beside the streets, or a camera
 mounted on a moving vehicle (ego), facing forward.
+
+A static pole stands at a corner of a seeded junction (``placement = "junction"``, the v1 tasks),
+or anywhere along the sidewalks of the grid's streets (``"continuous"``: a continuous offset along
+a street, a continuous distance from its centreline and a yaw jitter), in the street grid's own
+frame. Continuous placements can be drawn up front, for all scenes of a task at once, so that
+val/test poles keep away from the training ones (:func:`separated_pole`).
 
 The default intrinsics are those of the Vi-Fi dataset's ZED camera (1280x720).
 """
@@ -7,24 +13,36 @@ The default intrinsics are those of the Vi-Fi dataset's ZED camera (1280x720).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from oostraj_bench.camera import Camera, camera_from_pose, intrinsics, look_rotation
+from oostraj_bench.camera_separation import is_near
 from oostraj_bench.config import require
-from oostraj_bench.errors import GenerationError
+from oostraj_bench.errors import ConfigError, GenerationError
 
 MODES = ("static", "ego")
+PLACEMENTS = ("junction", "continuous")
+
+#: Draws of a val/test pole before a placement that keeps away from every training pole is refused.
+MAX_DRAWS = 200
 
 
 @dataclass(frozen=True)
 class CameraConfig:
     """Intrinsics (px) and mount of the camera; distances in metres, angles in degrees.
 
-    ``static``: a pole stands ``offset_m`` from a seeded junction's centre along one of the four
-    diagonals at ``mount_height_m``, looking towards the centre with a seeded yaw jitter of up
-    to ``yaw_jitter_deg`` either way. ``ego``: the camera sits ``forward_m`` ahead of a vehicle's
-    footprint centre at ``mount_height_m``, along its heading. Both are tilted down by
+    ``static``, ``placement = "junction"``: a pole stands ``offset_m`` from a seeded junction's
+    centre along one of the four diagonals at ``mount_height_m``, looking towards the centre with
+    a seeded yaw jitter of up to ``yaw_jitter_deg`` either way. ``placement = "continuous"``: the
+    pole stands beside a seeded street of the grid, at a uniform offset along it (clear of the
+    junctions by ``lateral_m[1]``), on a seeded side, at a uniform distance in ``lateral_m``
+    (min, max) from the street's centreline, looking along the street one way or the other with
+    the same yaw jitter. ``min_separation_m`` and ``min_separation_deg`` (both > 0, continuous
+    placement only): no val/test pole within both of them of a training pole (under the grid's
+    quarter turns; redrawn, else refused). ``ego``: the camera sits ``forward_m`` ahead of a
+    vehicle's footprint centre at ``mount_height_m``, along its heading. All are tilted down by
     ``pitch_deg``.
     """
 
@@ -41,6 +59,10 @@ class CameraConfig:
     offset_m: float = 14.0
     yaw_jitter_deg: float = 10.0
     forward_m: float = 1.0
+    placement: str = "junction"
+    lateral_m: tuple[float, ...] = (5.5, 9.0)
+    min_separation_m: float = 0.0
+    min_separation_deg: float = 0.0
 
     def __post_init__(self) -> None:
         w = "camera"
@@ -52,14 +74,36 @@ class CameraConfig:
         require(self.offset_m >= 0, f"{w}.offset_m", "a distance >= 0 m", self.offset_m)
         require(-90 < self.pitch_deg < 90, f"{w}.pitch_deg", "an angle in (-90, 90) degrees", self.pitch_deg)
         require(0 <= self.yaw_jitter_deg <= 180, f"{w}.yaw_jitter_deg", "an angle in [0, 180] degrees", self.yaw_jitter_deg)
+        require(self.placement in PLACEMENTS, f"{w}.placement", f"one of {PLACEMENTS}", self.placement)
+        require(self.placement == "junction" or self.mode == "static", f"{w}.placement",
+                "'junction' unless camera.mode = 'static'", self.placement)
+        lat = tuple(self.lateral_m)
+        require(len(lat) == 2 and all(np.isfinite(lat)) and 0 < lat[0] <= lat[1], f"{w}.lateral_m",
+                "[min, max] distances from the street's centreline with 0 < min <= max metres", list(lat))
+        for name in ("min_separation_m", "min_separation_deg"):
+            v = getattr(self, name)
+            require(np.isfinite(v) and v >= 0, f"{w}.{name}", "a number >= 0", v)
+        require(self.min_separation_deg <= 180, f"{w}.min_separation_deg", "an angle in [0, 180] degrees",
+                self.min_separation_deg)
+        require((self.min_separation_m > 0) == (self.min_separation_deg > 0), f"{w}.min_separation_deg",
+                "a value > 0 exactly when min_separation_m > 0 (a pose is near when both gaps are below them)",
+                self.min_separation_deg)
+        require(not self.separated or self.placement == "continuous", f"{w}.min_separation_m",
+                "0 unless camera.placement = 'continuous'", self.min_separation_m)
+
+    @property
+    def separated(self) -> bool:
+        """Whether val/test poles must keep ``min_separation_m``/``min_separation_deg`` from training ones."""
+        return self.min_separation_m > 0 and self.min_separation_deg > 0
 
     @property
     def K(self) -> np.ndarray:
         return intrinsics(self.fx, self.fy, self.cx, self.cy)
 
 
-def place_static_camera(junctions: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> Camera:
-    """A static camera at a seeded junction of ``junctions`` (J, 2) metres."""
+def junction_pole(junctions: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> np.ndarray:
+    """The pose ``(x, y, yaw)`` (3,) (metres, radians) of a pole at a corner of a seeded junction of
+    ``junctions`` (J, 2) metres (``placement = "junction"``)."""
     if len(junctions) == 0:
         raise GenerationError("camera: the network has no junction to mount a camera at")
     centre = np.asarray(junctions[rng.integers(len(junctions))], dtype=np.float64)
@@ -68,8 +112,76 @@ def place_static_camera(junctions: np.ndarray, cfg: CameraConfig, rng: np.random
     pos = centre + cfg.offset_m * np.array([np.cos(ang), np.sin(ang)])
     yaw = np.arctan2(centre[1] - pos[1], centre[0] - pos[0]) if cfg.offset_m > 0 else ang + np.pi
     yaw += np.radians(cfg.yaw_jitter_deg) * (2 * rng.random() - 1)
-    return camera_from_pose(cfg.K, np.array([pos[0], pos[1], cfg.mount_height_m]), yaw,
+    return np.array([pos[0], pos[1], yaw])
+
+
+def pole_camera(pole: np.ndarray, cfg: CameraConfig) -> Camera:
+    """The camera on a pole at pose ``(x, y, yaw)`` (3,), ``mount_height_m`` high, tilted by ``pitch_deg``."""
+    return camera_from_pose(cfg.K, np.array([pole[0], pole[1], cfg.mount_height_m]), pole[2],
                             np.radians(cfg.pitch_deg), np.radians(cfg.roll_deg), cfg.width, cfg.height)
+
+
+def place_static_camera(junctions: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> Camera:
+    """A static camera at a seeded junction of ``junctions`` (J, 2) metres."""
+    return pole_camera(junction_pole(junctions, cfg, rng), cfg)
+
+
+def grid_junctions(grid_number: int, grid_length: float) -> np.ndarray:
+    """The junctions (J, 2) metres of a SUMO grid of ``grid_number`` x ``grid_number`` junctions
+    ``grid_length`` apart, as :func:`generators.sumo_grid.build_scenario` builds it (outer streets
+    of half a block, so the first junction is at half a block from the origin), sorted by x, then y."""
+    c = grid_length / 2 + grid_length * np.arange(grid_number)
+    return np.stack(np.meshgrid(c, c, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def street_segments(junctions: np.ndarray, spacing: float) -> np.ndarray:
+    """The streets (S, 2, 2) between neighbouring junctions (J, 2) of a grid ``spacing`` metres
+    apart: both ends of each, in junction order."""
+    j = np.asarray(junctions, dtype=np.float64)
+    d = j[None, :, :] - j[:, None, :]
+    step = np.abs(d).max(axis=-1)
+    flat = np.abs(d).min(axis=-1)
+    a, b = np.nonzero(np.triu(np.isclose(step, spacing) & np.isclose(flat, 0.0, atol=1e-6), k=1))
+    return np.stack([j[a], j[b]], axis=1)
+
+
+def street_pole(streets: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> np.ndarray:
+    """A pose ``(x, y, yaw)`` (3,) beside a seeded street of ``streets`` (S, 2, 2) metres
+    (``placement = "continuous"``, see :class:`CameraConfig`)."""
+    if len(streets) == 0:
+        raise ConfigError("camera.placement: 'continuous' needs a grid with streets between junctions")
+    a, b = streets[rng.integers(len(streets))]
+    length = float(np.hypot(*(b - a)))
+    lo, hi = cfg.lateral_m
+    if length <= 2 * hi:
+        raise ConfigError(f"camera.lateral_m: a pole {hi:g} m from the centreline does not fit beside "
+                          f"streets of {length:g} m (it must stay clear of the junctions by as much)")
+    along = (b - a) / length
+    normal = np.array([-along[1], along[0]])
+    offset = rng.uniform(hi, length - hi)
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    lateral = rng.uniform(lo, hi)
+    pos = a + offset * along + side * lateral * normal
+    facing = 0.0 if rng.random() < 0.5 else np.pi
+    yaw = np.arctan2(along[1], along[0]) + facing + np.radians(cfg.yaw_jitter_deg) * (2 * rng.random() - 1)
+    return np.array([pos[0], pos[1], float(np.arctan2(np.sin(yaw), np.cos(yaw)))])
+
+
+def separated_pole(draw: Callable[[], np.ndarray], training: np.ndarray, cfg: CameraConfig,
+                   centre: np.ndarray | None, where: str) -> np.ndarray:
+    """The first pose (3,) from ``draw()`` not near any of the ``training`` poses (T, 3).
+
+    Near: within both ``cfg.min_separation_m`` and ``cfg.min_separation_deg`` (under quarter turns
+    about ``centre`` when given). At most :data:`MAX_DRAWS` draws, then refused in one line
+    naming ``where`` (the scene).
+    """
+    for _ in range(MAX_DRAWS):
+        pole = draw()
+        if not is_near(pole, training, cfg.min_separation_m, cfg.min_separation_deg, centre):
+            return pole
+    raise ConfigError(f"camera: {where}: no pole at least {cfg.min_separation_m:g} m or {cfg.min_separation_deg:g} deg "
+                      f"from every one of the {len(training)} training cameras in {MAX_DRAWS} draws "
+                      "(lower camera.min_separation_m/_deg, widen the placement or use fewer training scenes)")
 
 
 def ego_poses(x: np.ndarray, y: np.ndarray, heading: np.ndarray, cfg: CameraConfig) -> tuple[np.ndarray, np.ndarray]:

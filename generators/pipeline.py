@@ -13,6 +13,8 @@ run could not remove is swept by the next one.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -32,14 +34,16 @@ import pyarrow.parquet as pq
 
 from oostraj_bench import __version__
 from oostraj_bench.camera import box_corners, project_boxes
+from oostraj_bench.camera_separation import closest
 from oostraj_bench.config import from_dict, require, to_dict
-from oostraj_bench.errors import ConfigError, GenerationError, OostrajError
+from oostraj_bench.errors import ConfigError, DataError, GenerationError, OostrajError
 from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig, simulate_gps, simulate_odometry
 from oostraj_bench.progress import progress_bar
 from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
 from oostraj_bench.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
-from oostraj_bench.storage import parquet_bytes, write_dataset_streaming
-from oostraj_bench.tasks import window_spec
+from oostraj_bench.storage import Dataset, parquet_bytes, write_dataset_streaming
+from oostraj_bench.tasks import held_out_test_seed, window_spec
+from oostraj_bench.windows import WindowSpec, check_task_windows, count_windows
 
 from generators.output_lock import OutputBusyError, exclusive_output, lock_path  # noqa: F401 - re-exported
 from generators.workers import (Terminated, reclaim_sigterm, received_signals, scene_temp_prefix,
@@ -52,14 +56,20 @@ from generators.buildings import (
     drop_containing,
     place_buildings,
 )
-from generators.camera_rig import CameraConfig, ego_poses, place_static_camera
+from generators.camera_rig import CameraConfig, ego_poses, grid_junctions, junction_pole, pole_camera
 from generators.highway import HighwayConfig, record_highway
+from generators.scene_plan import ScenePlan, WorldTransform, grid_centre, plan_scenes, scene_seed  # noqa: F401
 from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
 from generators.visibility import VisibilityConfig, visibility
 
 @dataclass(frozen=True)
 class TaskSection:
-    """The ``[task]`` table: name, seed, number of scenes and split fractions (train, val, test)."""
+    """The ``[task]`` table: name, seed, number of scenes and split fractions (train, val, test).
+
+    ``world_transform``: give every scene its own seeded rigid transform of the world frame (a
+    uniform rotation about the vertical and a shift uniform in ``[-world_shift_m, world_shift_m]``
+    metres per axis), applied before noise and storage (:mod:`generators.scene_plan`).
+    """
 
     name: str
     seed: int = 0
@@ -67,6 +77,8 @@ class TaskSection:
     split_fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
     source: str = "sumo"
     description: str = ""
+    world_transform: bool = False
+    world_shift_m: float = 500.0
 
     def __post_init__(self) -> None:
         require(self.n_scenes >= 3, "task.n_scenes", "an integer >= 3 (one scene per split at least)", self.n_scenes)
@@ -74,6 +86,8 @@ class TaskSection:
         f = self.split_fractions
         require(len(f) == 3 and all(x > 0 for x in f), "task.split_fractions", "three fractions > 0 (train, val, test)", f)
         require(self.source in SOURCES, "task.source", f"one of {SOURCES}", self.source)
+        require(np.isfinite(self.world_shift_m) and 0 <= self.world_shift_m <= 1e5, "task.world_shift_m",
+                "a distance in [0, 100000] metres", self.world_shift_m)
 
 
 SENSORS = ("gps", "odometry")
@@ -93,6 +107,9 @@ class GenerationConfig:
     buildings: BuildingsConfig
     highway: HighwayConfig | None = None
     sensor: str = "gps"
+    #: The scenes' plans (:func:`generators.scene_plan.plan_scenes`), drawn by :func:`generate`
+    #: before the scenes run; empty: scene ``i`` runs from ``scene_seed(task.seed, i)`` alone.
+    scenes: tuple[ScenePlan, ...] = ()
 
     @property
     def step_s(self) -> float:
@@ -128,6 +145,12 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     buildings = from_dict(BuildingsConfig, config.get("buildings", {}), "buildings")
     if on_highway:
         require(not buildings.enabled, "buildings.enabled", "false for task.source = 'highway-env'", buildings.enabled)
+    if task.world_transform:
+        require(not buildings.enabled, "task.world_transform", "false with buildings (their lots are laid "
+                "out in the grid's axes)", task.world_transform)
+        require(camera.mode != "static" or camera.placement == "continuous", "task.world_transform",
+                "false unless camera.placement = 'continuous' for a static camera (junction poles are few "
+                "enough to guess in any frame)", task.world_transform)
     return GenerationConfig(
         task=task,
         sumo=None if on_highway else SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
@@ -141,14 +164,39 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     )
 
 
+#: The keys each of these tables had in the v1 tasks. A config that sets no later key away from
+#: its default is stored in ``dataset.json`` without the later keys, so that every v1 dataset
+#: keeps its config, and so its identity, when the code gains options; any other config is
+#: stored in full.
+V1_KEYS = {
+    "task": ("name", "seed", "n_scenes", "split_fractions", "source", "description"),
+    "camera": ("mode", "fx", "fy", "cx", "cy", "width", "height", "mount_height_m", "pitch_deg", "roll_deg",
+               "offset_m", "yaw_jitter_deg", "forward_m"),
+    "windows": ("t_obs", "t_pred", "stride", "max_context", "min_context", "max_targets_per_start", "protocol"),
+}
+
+
+def _later_keys_set(obj: Any, table: str) -> bool:
+    """Whether the dataclass ``obj`` of config table ``table`` sets a post-v1 key away from its default."""
+    d = to_dict(obj)
+    defaults = {f.name: f.default for f in dataclasses.fields(obj) if f.default is not dataclasses.MISSING}
+    return any(k not in V1_KEYS[table] and (k not in defaults or v != json.loads(json.dumps(defaults[k])))
+               for k, v in d.items())
+
+
 def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, Any]:
-    """The full config with every default filled in, as stored in ``dataset.json``."""
+    """The full config with every default filled in, as stored in ``dataset.json`` (a v1-shaped
+    config without the post-v1 keys: :data:`V1_KEYS`)."""
+    tables = {"task": cfg.task, "camera": cfg.camera, "windows": window_spec(raw)}
+    full = any(_later_keys_set(obj, name) for name, obj in tables.items())
+    stored = {name: to_dict(obj) if full else {k: v for k, v in to_dict(obj).items() if k in V1_KEYS[name]}
+              for name, obj in tables.items()}
     return {
-        "task": to_dict(cfg.task),
+        "task": stored["task"],
         **({"sumo": to_dict(cfg.sumo)} if cfg.sumo is not None else {"highway": to_dict(cfg.highway)}),
-        "camera": to_dict(cfg.camera),
+        "camera": stored["camera"],
         "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg), "buildings": to_dict(cfg.buildings),
-        "windows": to_dict(window_spec(raw)),
+        "windows": stored["windows"],
     }
 
 
@@ -162,11 +210,6 @@ def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
     out: dict[str, Any] = {"sensor": cfg.sensor}
     out[cfg.sensor] = to_dict(cfg.gps if cfg.sensor == "gps" else cfg.odometry)
     return out
-
-
-def scene_seed(task_seed: int, index: int) -> int:
-    """The simulator seed of scene ``index``: distinct per scene, stable across runs."""
-    return int(np.random.SeedSequence([task_seed, index]).generate_state(1)[0] % (2**31 - 1))
 
 
 def split_scenes(scene_ids: list[str], fractions: tuple[float, ...]) -> dict[str, list[str]]:
@@ -211,20 +254,47 @@ def _cameras_table(scene_id: str, frames: np.ndarray, K: np.ndarray, R: np.ndarr
     return out
 
 
+def transformed(rec: RecordedTracks, world: WorldTransform) -> RecordedTracks:
+    """``rec`` with every position (M,), heading (M,) and junction (J, 2) in ``world``'s frame."""
+    x, y = world.xy(rec.x, rec.y)
+    jx, jy = world.xy(rec.junctions[:, 0], rec.junctions[:, 1])
+    return dataclasses.replace(rec, x=x, y=y, heading=world.heading(rec.heading),
+                               junctions=np.stack([jx, jy], axis=-1).reshape(-1, 2))
+
+
+def _planned_pole(junctions: np.ndarray, cfg: GenerationConfig, plan: ScenePlan) -> np.ndarray:
+    """The plan's pole (3,), once the scene's network (its ``junctions`` (J, 2), grid frame) is
+    checked to be the grid the pole was planned on."""
+    want = grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length)
+    got = np.asarray(junctions, dtype=np.float64).reshape(-1, 2)
+    if got.shape != want.shape or not np.allclose(got, want, atol=0.05):
+        raise GenerationError(f"camera: the network's {len(got)} junctions are not the {len(want)} of the grid "
+                              "the pole was placed on (camera.placement = 'continuous')")
+    return np.asarray(plan.pole, dtype=np.float64)
+
+
 def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int,
-                 ego: int | None = None) -> dict[str, Any]:
+                 ego: int | None = None, plan: ScenePlan | None = None) -> dict[str, Any]:
     """Camera, buildings, boxes, visibility and sensor noise for one recorded scene.
 
     Returns schema columns for ``agents``, ``tracks`` and ``cameras``, and ``buildings`` (B, 5).
     With an ego camera the carrier vehicle (``ego``, or :func:`choose_ego`) leaves the agents,
-    and the scene is cut to the frames it is recorded in.
+    and the scene is cut to the frames it is recorded in. ``plan``: the scene's pole (grid frame)
+    and world transform, where the task draws them up front; every position, heading and the
+    camera are then in the transformed frame (boxes do not change).
     """
     rng = np.random.default_rng(seed)
     cam_cfg = cfg.camera
+    world = plan.world if plan is not None else None
+    grid = rec.junctions
+    if world is not None:
+        rec = transformed(rec, world)
     a, frame = rec.row_agent, rec.row_frame
     keep_agents = np.ones(len(rec.agent_id), bool)
     if cam_cfg.mode == "static":
-        cam = place_static_camera(rec.junctions, cam_cfg, rng)
+        planned = plan is not None and plan.pole is not None
+        pole = _planned_pole(grid, cfg, plan) if planned else junction_pole(grid, cam_cfg, rng)
+        cam = pole_camera(pole if world is None else world.pose(pole), cam_cfg)
         R, t = cam.R, cam.t
         cameras = _cameras_table(scene_id, np.array([-1]), cam.K, cam.R[None], cam.t[None], cam.width, cam.height)
         rows = np.arange(len(a))
@@ -297,9 +367,18 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
     return {"agents": agents, "tracks": tracks, "cameras": cameras, "buildings": buildings}
 
 
+def scene_plan(cfg: GenerationConfig, index: int) -> ScenePlan:
+    """Scene ``index``'s plan: from ``cfg.scenes`` where :func:`generate` drew them, else the v1
+    plan (the task seed's simulator seed, the camera drawn by the scene)."""
+    if cfg.scenes:
+        return cfg.scenes[index]
+    return ScenePlan(index, "", scene_seed(cfg.task.seed, index))
+
+
 def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], list[list[float]], str]:
     """Simulate and annotate scene ``index``; returns its tables, its buildings and the simulator's version."""
-    seed = scene_seed(cfg.task.seed, index)
+    plan = scene_plan(cfg, index)
+    seed = plan.sim_seed
     scene_id = f"s{index:04d}"
     ego = None
     try:
@@ -311,7 +390,7 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
                 rec = record(files, cfg.sumo, seed)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
-    cols = scene_tables(rec, cfg, scene_id, seed, ego)
+    cols = scene_tables(rec, cfg, scene_id, seed, ego, plan)
     tables = {k: table_from_columns(k, cols[k]) for k in ("agents", "tracks", "cameras")}
     return tables, cols["buildings"].tolist(), rec.sumo_version
 
@@ -449,8 +528,17 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         overwrite: replace an existing dataset at ``out`` (and a work directory of another config).
         backend: ``local`` (worker processes) or ``ray`` (a local Ray with ``workers`` CPUs);
             the bytes do not depend on it.
+
+    A held-out test seed in the environment (:func:`oostraj_bench.tasks.held_out_test_seed`)
+    redraws the test scenes; the dataset records only that one was used
+    (``extra.held_out_test``), never the seed. A dataset whose test split has no eligible window
+    under the task's window spec is refused in one line naming the task before anything is
+    written (:func:`check_test_windows`), and the work directory is removed.
     """
     cfg = parse_config(config)
+    test_seed = held_out_test_seed()
+    if test_seed is not None and test_seed == cfg.task.seed:
+        raise ConfigError("OOSTRAJ_TEST_SEED: equals the task's public seed (task.seed); a held-out seed must differ")
     out = Path(out)
     if workers < 1:
         raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
@@ -458,7 +546,7 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         raise ConfigError(f"--backend: expected one of {tuple(BACKENDS)}, got {backend!r}")
     with sigterm_unwinds(), exclusive_output(out):
         try:
-            return _generate_locked(cfg, config, out, workers, progress, overwrite, backend)
+            return _generate_locked(cfg, config, out, workers, progress, overwrite, backend, test_seed)
         except SystemExit as exc:
             if not isinstance(exc, Terminated) and not received_signals:
                 raise
@@ -470,8 +558,61 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
             sweep_scene_temporaries()
 
 
+def camera_separation(cfg: GenerationConfig) -> dict[str, Any] | None:
+    """The closest val/test pole to a training pole of a planned task (``cfg.scenes``), in the
+    street grid's frame under its quarter turns, as ``dataset.json`` keeps it (``extra``): the
+    stored cameras are in per-scene frames where the world is transformed, so this is the only
+    place the figure can come from. None where the poles are not planned."""
+    poles = {p.split: [] for p in cfg.scenes}
+    for p in cfg.scenes:
+        if p.pole is not None:
+            poles[p.split].append((p.index, p.pole))
+    train = poles.get("train", [])
+    other = poles.get("val", []) + poles.get("test", [])
+    if not train or not other:
+        return None
+    cam = cfg.camera
+    rule = (cam.min_separation_m, cam.min_separation_deg) if cam.separated else ()
+    sep = closest(np.array([q for _, q in other]), np.array([q for _, q in train]), *rule, centre=grid_centre(cfg))
+    return {"distance_m": round(sep.distance_m, 3), "yaw_deg": round(sep.yaw_deg, 3),
+            "scene": f"s{other[sep.index][0]:04d}", "training_scene": f"s{train[sep.other][0]:04d}",
+            "rule_m": cam.min_separation_m, "rule_deg": cam.min_separation_deg,
+            "frame": "street grid, under its quarter turns"}
+
+
+def _work_stamp(full: dict[str, Any], cfg: GenerationConfig) -> str:
+    """What a work directory must hold to be resumed: the full config and, under a held-out test
+    seed, a digest of the plans it draws (so that scenes of two seeds never mix; not the seed)."""
+    if not any(p.held_out for p in cfg.scenes):
+        return json.dumps(full, sort_keys=True)
+    digest = hashlib.sha256(repr(cfg.scenes).encode()).hexdigest()
+    return json.dumps({"config": full, "held_out_test": digest}, sort_keys=True)
+
+
+def check_test_windows(meta: DatasetMeta, work: Path, spec: WindowSpec, seed: int) -> None:
+    """Refuse the dataset about to be written from ``work`` when its test split has no window
+    under ``spec``: a one-line DataError naming the task
+    (:func:`oostraj_bench.windows.check_task_windows`).
+
+    Scene by scene, stopping at the first test scene with a window, so that memory stays that of
+    one scene: whether a scene has a window does not depend on the others (windows never span
+    scenes, and a seeded greedy leak-free pass keeps at least one window wherever one has enough
+    context on its own). Only where none has one is the whole test split checked, for the message.
+    """
+    def tables(ids: list[str]) -> dict[str, pa.Table]:
+        return {kind: pa.concat_tables([pq.read_table(_part(work, sid, kind)) for sid in ids])
+                for kind in ("agents", "tracks", "cameras")}
+
+    test = meta.splits["test"]
+    for sid in test:
+        one = dataclasses.replace(meta, splits={"train": [], "val": [], "test": [sid]})
+        if count_windows(Dataset(one, **tables([sid])), "test", spec, seed) > 0:
+            return
+    check_task_windows(Dataset(meta, **tables(test)), spec, seed)
+
+
 def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, workers: int, progress: bool,
-                     overwrite: bool, backend: str) -> str:
+                     overwrite: bool, backend: str, test_seed: int | None = None) -> str:
     """:func:`generate` once ``out`` is locked."""
     sweep_scene_temporaries()
     for target in (out, work_dir(out)):   # what writers of them killed mid-way left
@@ -479,9 +620,12 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
     if out.exists() and not overwrite:
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
     full = normalized_config(cfg, config)
-    work = _open_work(out, json.dumps(full, sort_keys=True), overwrite)
     n = cfg.task.n_scenes
     scene_ids = [f"s{i:04d}" for i in range(n)]
+    splits = split_scenes(scene_ids, cfg.task.split_fractions)
+    cfg = dataclasses.replace(cfg, scenes=plan_scenes(
+        cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed))
+    work = _open_work(out, _work_stamp(full, cfg), overwrite)
     todo = [i for i, sid in enumerate(scene_ids) if not scene_finished(work, sid)]
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
     bar.update(n - len(todo))
@@ -494,12 +638,17 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
     extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
     if cfg.buildings.enabled:
         extra["buildings"] = {sid: sm["buildings"] for sid, sm in zip(scene_ids, summaries)}
+    separation = camera_separation(cfg)
+    if separation is not None:
+        extra["camera_separation"] = separation
+    if test_seed is not None:
+        extra["held_out_test"] = True
     meta = DatasetMeta(
         name=cfg.task.name,
         source=cfg.task.source,
         source_version=summaries[0]["version"],
         hz=1.0 / cfg.step_s,
-        splits=split_scenes(scene_ids, cfg.task.split_fractions),
+        splits=splits,
         config=full,
         noise=noise_config(cfg),
         camera_mode=cfg.camera.mode,
@@ -510,6 +659,11 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
     def parts(kind: str):
         return (pq.read_table(_part(work, sid, kind)) for sid in scene_ids)
 
+    try:
+        check_test_windows(meta, work, window_spec(config), cfg.task.seed)
+    except DataError:
+        shutil.rmtree(work, ignore_errors=True)   # its scenes cannot make this task: nothing is left
+        raise
     digest = write_dataset_streaming(out, meta, parts, overwrite=overwrite)
     shutil.rmtree(work, ignore_errors=True)
     return digest

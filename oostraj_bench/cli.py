@@ -19,7 +19,9 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
     reg = default_registry()
     width = max(len(i) for i in reg.ids())
     for tid in reg.ids():
-        print(f"{tid:<{width}}  {reg.get(tid).summary}")
+        spec = reg.get(tid)
+        note = f" (deprecated: {spec.deprecated})" if spec.deprecated else ""
+        print(f"{tid:<{width}}  {spec.summary}{note}")
     return 0
 
 
@@ -107,10 +109,7 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
             raise ConfigError(f"--data {item!r}: expected TASK=DIR")
         k, v = item.split("=", 1)
         data[k] = v
-    plan = load_plan(args.plan)
-    bad = [s for s in plan.seeds if s < 0]
-    if bad:
-        raise ConfigError(f"{args.plan}: seeds: {bad[0]}: expected integers >= 0")
+    plan = load_plan(args.plan)  # seeds are checked (>= 0) by the plan's parser
     _writable_results(args.results)
     for task_id in plan.tasks:
         if not args.tasks or task_id in args.tasks.split(","):
@@ -249,12 +248,17 @@ def _cmd_export_inputs(args: argparse.Namespace) -> int:
 
     if Path(args.out).suffix != ".npz":
         raise ConfigError(f"--out {args.out}: expected a .npz file")
+    if args.with_truth and args.split == "test":
+        raise ConfigError("--with-truth: the test split's truth is never exported (it is what the board scores); "
+                          "use --split train or --split val")
     _writable_output(args.out, "--out")
     _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     windows = {"train": task.train, "val": task.val, "test": task.test}[args.split]
-    out = export_inputs(windows.inputs, task.dataset.meta.content_hash, args.out)
-    print(f"wrote {out} ({len(windows)} {args.split} windows, no truth; task hash {task.dataset.meta.content_hash[:12]})")
+    out = export_inputs(windows.inputs, task.dataset.meta.content_hash, args.out,
+                        truth=windows.truth if args.with_truth else None, split=args.split)
+    print(f"wrote {out} ({len(windows)} {args.split} windows, {'with' if args.with_truth else 'no'} truth; "
+          f"task hash {task.dataset.meta.content_hash[:12]})")
     return 0
 
 
@@ -267,6 +271,7 @@ def _cmd_score(args: argparse.Namespace) -> int:
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
     rec = score_predictions(task, args.predictions, name=args.name, seed=args.seed, n_boot=args.n_boot)
     print(_summary(rec, write_record(args.results, rec)))
+    print(f"per-window protocol not checked ({rec.extra['protocol']['reason']}); the board marks this row")
     return 0
 
 
@@ -460,13 +465,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(fn=_cmd_evaluate)
 
-    s = sub.add_parser("oracle", help="score the oracle reference (true camera + tuned RTS smoother), not a submission")
-    _scoring_args(s)
-    s.set_defaults(fn=_cmd_oracle)
+    for cmd, text in (("reference", "score the true-camera reference (true camera + tuned smoother, motion model per "
+                                    "agent type from the training split; a reference, not a bound), not a submission"),
+                      ("oracle", "the former name of 'reference' (the same command)")):
+        s = sub.add_parser(cmd, help=text)
+        _scoring_args(s)
+        s.set_defaults(fn=_cmd_oracle)
 
-    s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth) for a predictions-file submission")
+    s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth; train/val "
+                           "with --with-truth) for a predictions-file submission")
     s.add_argument("--task", help="a task id (default with --data: the task the dataset names)")
     s.add_argument("--split", choices=("train", "val", "test"), default="test")
+    s.add_argument("--with-truth", action="store_true",
+                   help="train or val only: also write the windows' truth (truth_* arrays), to train outside the harness")
     s.add_argument("--out", required=True, help=".npz file to write")
     s.add_argument("--data", help="a dataset directory of this task (default: the cache)")
     s.add_argument("--no-progress", action="store_true")

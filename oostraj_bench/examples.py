@@ -5,7 +5,9 @@ windows only (never on the model or the run's seed), so every record of a task c
 windows and the board can draw models side by side. Each example holds, in pixels, on at most
 :data:`MAX_POINTS` evenly spaced frames of each series: the true boxes over the observation and the future, the target's sensor track projected through the true
 camera (where the dataset has one; drawn for orientation only, no model ever sees it), and the
-model's denoised and predicted boxes.
+model's denoised and predicted boxes. An example names its window twice: ``window_id``, the
+opaque id a model and a predictions file see, and ``window``, the readable ``scene:start:target``
+key (the harness side; the figure's titles).
 """
 
 from __future__ import annotations
@@ -26,18 +28,19 @@ N_EXAMPLES = 3
 MAX_POINTS = 50
 
 
-def pick_examples(window_id: np.ndarray, reason: np.ndarray, n: int = N_EXAMPLES) -> np.ndarray:
+def pick_examples(window_key: np.ndarray, reason: np.ndarray, n: int = N_EXAMPLES) -> np.ndarray:
     """Indices of ``n`` example windows: a spread of out-of-sight reasons, fixed by the ids alone.
 
     Args:
-        window_id: (B,) window keys of the test split.
+        window_key: (B,) readable ``"scene:start:target"`` keys of the test split
+            (:attr:`Truth.window_key`, harness side).
         reason: (B,) out-of-sight reasons of those windows.
         n: how many to pick (fewer where the split is smaller).
 
     Returns:
         (min(n, B),) integer indices, deterministic for a given set of windows.
     """
-    key = np.array([hashlib.sha256(str(w).encode()).hexdigest() for w in window_id])
+    key = np.array([hashlib.sha256(str(w).encode()).hexdigest() for w in window_key])
     order = np.argsort(key, kind="stable")
     chosen: list[int] = []
     seen: set[str] = set()
@@ -87,7 +90,8 @@ def example_payload(denoised: np.ndarray, future: np.ndarray, future_prob: np.nd
         inputs, truth: the test windows.
         n: examples to keep.
     """
-    idx = pick_examples(inputs.window_id, truth.reason, n)
+    keys = truth.window_key
+    idx = pick_examples(keys, truth.reason, n)
     if future.ndim == 4:
         k = np.argmax(future_prob, axis=1) if future_prob is not None else np.zeros(len(future), dtype=np.int64)
         future = future[np.arange(len(future)), k]
@@ -100,6 +104,7 @@ def example_payload(denoised: np.ndarray, future: np.ndarray, future_prob: np.nd
                                                                truth.camera_P[i, :t_obs]), nan=-1e4))
         out.append({
             "window_id": str(inputs.window_id[i]),
+            "window": str(keys[i]),
             "reason": str(truth.reason[i]),
             "target_type": str(inputs.target_type[i]),
             "true_obs": _rounded(truth.box_obs[i]),
@@ -166,7 +171,7 @@ def examples_figure(task: str, rows: list[tuple[str, list[dict[str, Any]]]], ima
             ax.set_ylim(hi[1] + pad, lo[1] - pad)  # image y grows downwards
             ax.tick_params(labelsize=6)
             if r == 0:
-                ax.set_title(f"{e['window_id']} ({e['reason']}, {e['target_type']})", fontsize=7)
+                ax.set_title(f"{e.get('window', e['window_id'])} ({e['reason']}, {e['target_type']})", fontsize=7)
             if c == 0:
                 ax.set_ylabel(name, fontsize=8)
     axes[0, 0].legend(fontsize=6, loc="best")

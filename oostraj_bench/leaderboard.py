@@ -2,7 +2,16 @@
 
 Rows are sorted by SUM (the paper's headline); the best value of each column is in bold. Every
 figure is ``mean [lo, hi]`` with its 95% scene-level bootstrap interval; where a model has records
-for several seeds, the mean over seeds is shown with the spread (min..max) instead.
+for several seeds, the mean over seeds is shown with the spread (min..max) instead. Beside SUM:
+the median window SUM and the share of SUM held by the worst 1% of windows.
+
+Marks (:func:`row_marks`, from the records' per-scene SUM sums): the floors (:data:`FLOOR_MODELS`,
+predictions that ignore the target's sensor track) are reference rows, and a submission that does
+not beat the better floor, or whose difference from the submission above it is within the noise,
+is marked; both by a paired scene bootstrap of the SUM difference
+(:func:`~oostraj_bench.bootstrap.paired_cluster_bootstrap`). A submission whose per-window
+protocol the harness did not check (a predictions file, a record older than the check) is marked
+too, with the reason in a footnote.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from oostraj_bench.atomic import save_figure_atomic
+from oostraj_bench.bootstrap import Estimate, paired_cluster_bootstrap
 from oostraj_bench.results import ResultRecord
 from oostraj_bench.scoring import HIGHER_IS_BETTER
 
@@ -28,6 +38,24 @@ COLUMNS = (
     ("iou_d", "IoU-D"),
     ("iou_p", "IoU-P"),
 )
+
+
+#: The SUM distribution columns shown beside SUM (``score["distribution"]``): key, header.
+DISTRIBUTION_COLUMNS = (("sum_median", "SUM median"), ("sum_worst1pct_share", "worst-1% share of SUM"))
+
+#: The floors, by model spec: predictions that ignore the target's sensor track, shown as
+#: reference rows; every submission is compared with the better of them.
+FLOOR_MODELS = {"baselines.constant:MeanBox": "MeanBox", "baselines.constant:ContextMean": "ContextMean"}
+
+#: The paired scene bootstrap behind the marks: resamples, seed, coverage.
+MARK_N_BOOT, MARK_SEED, MARK_LEVEL = 1000, 0, 0.95
+
+#: The marks of a row, after its model name.
+BELOW_FLOOR, TIED = "▼", "≈"
+#: Footnote symbols of the reasons a row's per-window protocol was not checked, in order of use.
+PROTOCOL_SYMBOLS = ("†", "‡", "§")
+#: The reason given for records written before the harness checked the per-window protocol.
+PRE_CHECK_REASON = "record written before the harness checked it"
 
 
 @dataclass
@@ -54,6 +82,51 @@ class Row:
             return ms[0]["mean"], ms[0]["lo"], ms[0]["hi"]
         means = np.array([m["mean"] for m in ms])
         return float(means.mean()), float(means.min()), float(means.max())
+
+    @property
+    def floor(self) -> bool:
+        """Whether this row is a floor (:data:`FLOOR_MODELS`)."""
+        return self.model in FLOOR_MODELS
+
+    @property
+    def submission(self) -> bool:
+        """Neither a reference nor a floor: a row that is ranked, bolded and marked."""
+        return not (self.reference or self.floor)
+
+    def distribution(self, key: str) -> float:
+        """``score["distribution"][key]``, the mean over seeds; NaN where no record has it."""
+        vals = [r.score.get("distribution", {}).get(key) for r in self.records]
+        vals = [float(v) for v in vals if isinstance(v, (int, float))]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    def scene_sums(self) -> dict[str, tuple[float, int]] | None:
+        """``{scene: (sum of SUM, windows)}``, the sums averaged over seeds, from every record's
+        ``score["per_scene"]``; None where a record has none or the records disagree on the
+        scenes or their window counts (then the row is not marked)."""
+        per = [r.score.get("per_scene") for r in self.records]
+        if not per or any(not isinstance(p, dict) or not p for p in per):
+            return None
+        try:
+            counts = [{k: int(v[1]) for k, v in p.items()} for p in per]
+            sums = [{k: float(v[0]) for k, v in p.items()} for p in per]
+        except (TypeError, ValueError, IndexError):
+            return None
+        if any(c != counts[0] for c in counts):
+            return None
+        return {k: (float(np.mean([s[k] for s in sums])), counts[0][k]) for k in counts[0]}
+
+    def protocol_reason(self) -> str | None:
+        """Why the per-window protocol was not checked for this submission row (the first record
+        that says so), or None where every record was checked (and for references and floors)."""
+        if not self.submission:
+            return None
+        for r in self.records:
+            p = r.extra.get("protocol")
+            if not isinstance(p, dict):
+                return PRE_CHECK_REASON
+            if not p.get("batch_checked"):
+                return str(p.get("reason") or "not checked")
+        return None
 
 
 @dataclass
@@ -99,6 +172,108 @@ def group_rows(records: list[ResultRecord]) -> list[Board]:
     return out
 
 
+def paired_difference(a: Row, b: Row) -> Estimate | None:
+    """mean SUM of ``a`` minus that of ``b`` with its paired scene-bootstrap interval, or None
+    where either row lacks per-scene sums or they are not on the same scenes and windows."""
+    sa, sb = a.scene_sums(), b.scene_sums()
+    if sa is None or sb is None or set(sa) != set(sb) or any(sa[k][1] != sb[k][1] for k in sa):
+        return None
+    keys = sorted(sa)
+    return paired_cluster_bootstrap(np.array([sa[k][0] for k in keys]), np.array([sa[k][1] for k in keys]),
+                                    np.array([sb[k][0] for k in keys]), np.array([sb[k][1] for k in keys]),
+                                    n_boot=MARK_N_BOOT, seed=MARK_SEED, level=MARK_LEVEL)
+
+
+@dataclass
+class Marks:
+    """The marks of one table: per row the symbols after its name (and a tooltip), and the
+    footnotes that explain the symbols used."""
+
+    symbols: list[list[str]]
+    tips: list[list[str]]
+    notes: list[str]
+
+
+def row_marks(rows: list[Row]) -> Marks:
+    """The marks of ``rows`` (sorted by SUM) on one table.
+
+    A submission row is marked :data:`BELOW_FLOOR` where it does not beat the better floor (the
+    floor row of lower mean SUM): the 95% paired scene-bootstrap interval of mean SUM (row) - mean
+    SUM (floor) is not entirely below 0; and :data:`TIED` where its difference from the nearest
+    submission row above it is within that noise (the interval contains 0). Rows without
+    per-scene sums (records older than them) are not marked. A submission whose per-window
+    protocol was not checked gets a footnote symbol (:data:`PROTOCOL_SYMBOLS`) naming the reason.
+    """
+    symbols: list[list[str]] = [[] for _ in rows]
+    tips: list[list[str]] = [[] for _ in rows]
+    notes: list[str] = []
+    floors = [r for r in rows if r.floor and r.scene_sums() is not None and np.isfinite(r.value("sum")[0])]
+    best_floor = min(floors, key=lambda r: r.value("sum")[0]) if floors else None
+    reasons: dict[str, str] = {}
+    above: Row | None = None
+    used_floor = used_tie = False
+    for i, row in enumerate(rows):
+        if not row.submission:
+            continue
+        if best_floor is not None:
+            d = paired_difference(row, best_floor)
+            if d is not None and not d.hi < 0:
+                symbols[i].append(BELOW_FLOOR)
+                tips[i].append(f"SUM minus {best_floor.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
+                used_floor = True
+        if above is not None:
+            d = paired_difference(row, above)
+            if d is not None and d.lo <= 0 <= d.hi:
+                symbols[i].append(TIED)
+                tips[i].append(f"SUM minus {above.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
+                used_tie = True
+        reason = row.protocol_reason()
+        if reason is not None:
+            if reason not in reasons and len(reasons) < len(PROTOCOL_SYMBOLS):
+                reasons[reason] = PROTOCOL_SYMBOLS[len(reasons)]
+            symbols[i].append(reasons.get(reason, PROTOCOL_SYMBOLS[-1]))
+        above = row
+    pct = f"{MARK_LEVEL:.0%}"
+    if used_floor:
+        assert best_floor is not None
+        notes.append(f"{BELOW_FLOOR} does not beat the better floor ({best_floor.label}, SUM "
+                     f"{best_floor.value('sum')[0]:.4g}): the {pct} paired scene-bootstrap interval of the SUM "
+                     "difference is not entirely below 0.")
+    if used_tie:
+        notes.append(f"{TIED} within the noise of the submission above it: the {pct} paired scene-bootstrap "
+                     "interval of the SUM difference contains 0.")
+    for reason, sym in reasons.items():
+        notes.append(f"{sym} per-window protocol not checked: {reason}.")
+    return Marks(symbols, tips, notes)
+
+
+def distribution_cells(row: Row) -> list[tuple[float, str]]:
+    """Per :data:`DISTRIBUTION_COLUMNS` entry: (value, text): the median window SUM, and the
+    worst 1%'s share of SUM as a percentage; ``n/a`` for records without them."""
+    med, share = (row.distribution(k) for k, _ in DISTRIBUTION_COLUMNS)
+    return [(med, f"{med:.2f}" if np.isfinite(med) else "n/a"),
+            (share, f"{100 * share:.0f}%" if np.isfinite(share) else "n/a")]
+
+
+def _label(row: Row) -> str:
+    if row.floor:
+        return f"{row.label} (floor, not a submission)"
+    return f"{row.label} (reference, not a submission)" if row.reference else row.label
+
+
+def deprecation(task: str) -> str:
+    """Why ``task`` is deprecated ("" for a current or unregistered task), from the registry."""
+    from oostraj_bench.tasks import default_registry
+
+    reg = default_registry()
+    return reg.get(task).deprecated if reg.has(task) else ""
+
+
+def ordered(boards: list[Board]) -> list[Board]:
+    """Current tasks' tables first, deprecated ones after (each group in task order)."""
+    return sorted(boards, key=lambda b: (bool(deprecation(b.task)), b.task, b.task_hash))
+
+
 def md_escape(text: str) -> str:
     """``text`` safe inside a Markdown table cell: HTML-escaped (no raw tags), ``|`` and
     backticks escaped, line breaks removed."""
@@ -136,10 +311,10 @@ BEST_ATTR = " class='best'"
 
 def board_cells(rows: list[Row]) -> list[list[tuple[float, str, bool]]]:
     """Per row, per :data:`COLUMNS` entry: (mean, formatted ``mean [lo, hi]``, whether it is the
-    column's best among the submissions; references are never best)."""
+    column's best among the submissions; references and floors are never best)."""
     best = {}
     for key, _ in COLUMNS:
-        vals = [v for v in (row.value(key)[0] for row in rows if not row.reference) if np.isfinite(v)]
+        vals = [v for v in (row.value(key)[0] for row in rows if row.submission) if np.isfinite(v)]
         if vals:
             best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
     out = []
@@ -148,7 +323,7 @@ def board_cells(rows: list[Row]) -> list[list[tuple[float, str, bool]]]:
         for key, _ in COLUMNS:
             v = row.value(key)
             digits = 3 if key.startswith("iou") else 2
-            is_best = (not row.reference and key in best and bool(np.isfinite(v[0]))
+            is_best = (row.submission and key in best and bool(np.isfinite(v[0]))
                        and round(v[0], digits) == round(best[key], digits))
             cells.append((v[0], _fmt(v, digits), is_best))
         out.append(cells)
@@ -176,7 +351,7 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
         if y.size == 0:
             continue
         x = np.arange(1, y.size + 1) * float(curves.get("dt", 0.1))
-        ax.plot(x, y, label=row.label, linestyle="--" if row.reference else "-")
+        ax.plot(x, y, label=row.label, linestyle="--" if not row.submission else "-")
     ax.set_xlabel("prediction horizon (s)")
     ax.set_ylabel("box-centre error (px)")
     ax.set_title(f"{task}: future error by horizon (test windows)")
@@ -188,10 +363,10 @@ def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
 
 def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int = 3, stem: str | None = None) -> Path | None:
     """The example-trajectory figure of a task (``{figures}/{stem}-examples.png``, ``stem`` default
-    ``task``): the reference rows and the ``n_models`` best others."""
+    ``task``): the reference rows and the ``n_models`` best submissions."""
     from oostraj_bench.examples import examples_figure
 
-    chosen = [r for r in rows if r.reference] + [r for r in rows if not r.reference][:n_models]
+    chosen = [r for r in rows if r.reference] + [r for r in rows if r.submission][:n_models]
     chosen = [r for r in chosen if r.records[0].extra.get("examples")]
     if not chosen:
         return None
@@ -212,19 +387,32 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
              "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them",
              "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps). `MSE-P future`",
              "scores the future alone; ADE/FDE are box-centre distances in pixels. Brackets: 95% scene-level",
-             "bootstrap interval (one seed) or min..max over seeds (several).", ""]
-    for board in group_rows(records):
+             "bootstrap interval (one seed) or min..max over seeds (several). `SUM median` is the median window",
+             "SUM, `worst-1% share of SUM` the share of the total SUM held by the worst 1% of windows. Floors",
+             "(MeanBox, ContextMean) ignore the target's sensor track; a submission that does not beat the better",
+             "floor is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap",
+             "of the SUM difference), one whose per-window protocol was not checked with a footnote symbol.", ""]
+    for board in ordered(group_rows(records)):
         task, rows = board.title, board.rows
         n_test = rows[0].records[0].n_windows.get("test", 0)
-        lines += [f"## {task}", "", f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
-        lines.append("| Model | Seeds | " + " | ".join(h for _, h in COLUMNS) + " |")
-        lines.append("|---|---|" + "---|" * len(COLUMNS))
-        for row, row_cells in zip(rows, board_cells(rows)):
+        lines += [f"## {task}", ""]
+        if deprecation(board.task):
+            lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
+        lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
+        headers = [h for _, h in COLUMNS]
+        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
+        lines.append("| Model | Seeds | " + " | ".join(headers) + " |")
+        lines.append("|---|---|" + "---|" * len(headers))
+        marks = row_marks(rows)
+        for row, row_cells, syms in zip(rows, board_cells(rows), marks.symbols):
             cells = [f"**{text}**" if best else text for _, text, best in row_cells]
-            label = f"{row.label} (reference, not a submission)" if row.reference else row.label
-            lines.append(f"| {md_escape(label)} <code>{md_escape(row.model)}</code> | {len(row.records)} | "
+            cells[1:1] = [text for _, text in distribution_cells(row)]
+            mark = (" " + " ".join(syms)) if syms else ""
+            lines.append(f"| {md_escape(_label(row))} <code>{md_escape(row.model)}</code>{mark} | {len(row.records)} | "
                          + " | ".join(cells) + " |")
         lines.append("")
+        if marks.notes:
+            lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
         head, body = strata_table(rows)
         if head:
             lines += ["SUM by stratum (windows in brackets):", "",
@@ -302,22 +490,37 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
              "<h1>oostraj-bench leaderboard</h1>",
              "<p>Rendered from the result records alone. Lower is better except IoU. SUM, MSE-D and MSE-P are the "
              "paper's metrics as the released code computes them (mean squared pixel error / 2048). Brackets: 95% "
-             "scene-level bootstrap interval (one seed) or min..max over seeds. Click a header to sort.</p>"]
-    for board in group_rows(records):
+             "scene-level bootstrap interval (one seed) or min..max over seeds. SUM median: the median window SUM; "
+             "worst-1% share: the share of the total SUM held by the worst 1% of windows. Floors (MeanBox, "
+             "ContextMean) ignore the target's sensor track; a submission that does not beat the better floor is "
+             "marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of the SUM "
+             "difference; hover a mark for the interval), one whose per-window protocol was not checked with a "
+             "footnote symbol. Click a header to sort.</p>"]
+    for board in ordered(group_rows(records)):
         task, rows = board.title, board.rows
         n_test = rows[0].records[0].n_windows.get("test", 0)
-        parts.append(f"<h2 id='{escape(board.stem)}'>{escape(task)}</h2><p>Data hash <code>{escape(board.task_hash[:12])}"
-                     f"</code>, {n_test} test windows.</p>")
+        parts.append(f"<h2 id='{escape(board.stem)}'>{escape(task)}</h2>")
+        if deprecation(board.task):
+            parts.append(f"<p class='deprecated'><b>Deprecated</b>: {escape(deprecation(board.task))}</p>")
+        parts.append(f"<p>Data hash <code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
+        headers = [h for _, h in COLUMNS]
+        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
         parts.append("<table class='board'><thead><tr><th>Model</th><th>Seeds</th>"
-                     + "".join(f"<th>{escape(h)}</th>" for _, h in COLUMNS) + "</tr></thead><tbody>")
-        for row, row_cells in zip(rows, board_cells(rows)):
-            label = f"{row.label} (reference, not a submission)" if row.reference else row.label
-            cells = [f"<td class='name' data-v='{escape(row.label)}'>{escape(label)} <code>{escape(row.model)}</code></td>",
+                     + "".join(f"<th>{escape(h)}</th>" for h in headers) + "</tr></thead><tbody>")
+        marks = row_marks(rows)
+        for row, row_cells, syms, tips in zip(rows, board_cells(rows), marks.symbols, marks.tips):
+            mark = (f" <span class='mark' title='{escape('; '.join(tips))}'>{escape(' '.join(syms))}</span>"
+                    if syms else "")
+            cells = [f"<td class='name' data-v='{escape(row.label)}'>{escape(_label(row))} "
+                     f"<code>{escape(row.model)}</code>{mark}</td>",
                      f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
             cells += [f"<td{BEST_ATTR if best else ''} data-v='{v:.6g}'>{escape(text)}</td>"
                       for v, text, best in row_cells]
-            parts.append(f"<tr{' class=ref' if row.reference else ''}>" + "".join(cells) + "</tr>")
+            cells[3:3] = [f"<td data-v='{v:.6g}'>{escape(text)}</td>" for v, text in distribution_cells(row)]
+            parts.append(f"<tr{' class=ref' if not row.submission else ''}>" + "".join(cells) + "</tr>")
         parts.append("</tbody></table>")
+        if marks.notes:
+            parts.append("<p class='notes'>" + "<br>".join(escape(n) for n in marks.notes) + "</p>")
         head, body = strata_table(rows)
         if head:
             parts.append("<p>SUM by stratum (windows in brackets):</p><table class='board'><thead><tr><th>Model</th>"

@@ -10,6 +10,7 @@ A plan is TOML::
     name = "OOSTraj"                      # the record's display name
     model = "baselines.learned:OOSTraj"   # module:Class
     config = { vpp = "linear" }           # keyword arguments (optional)
+    seeds = [0, 1, 2]                     # optional: this model's seeds instead of the plan's
 
     [[table]]
     id = "table1"
@@ -42,6 +43,7 @@ class PlanModel:
     name: str
     model: str
     config: dict[str, Any] = field(default_factory=dict)
+    seeds: tuple[int, ...] | None = None  # None: the plan's seeds
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,10 @@ class Plan:
     def model(self, name: str) -> PlanModel:
         return next(m for m in self.models if m.name == name)
 
+    def seeds_of(self, m: PlanModel) -> tuple[int, ...]:
+        """The seeds ``m`` is evaluated with: its own, else the plan's."""
+        return self.seeds if m.seeds is None else m.seeds
+
 
 def _keys(d: dict, where: str, allowed: set[str], required: set[str]) -> None:
     unknown = sorted(set(d) - allowed)
@@ -77,24 +83,30 @@ def _keys(d: dict, where: str, allowed: set[str], required: set[str]) -> None:
         raise ConfigError(f"{where}: missing key {missing[0]!r}")
 
 
+def _seed_list(seeds: Any, where: str) -> list[int]:
+    if (not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                                                                for s in seeds) or len(set(seeds)) != len(seeds)):
+        raise ConfigError(f"{where}: expected a list of distinct integers >= 0")
+    return seeds
+
+
 def parse_plan(raw: dict[str, Any], where: str = "plan") -> Plan:
     """Validate a plan dict; every problem is one :class:`ConfigError` naming the key."""
     _keys(raw, where, {"tasks", "seeds", "model", "table"}, {"tasks", "model"})
     tasks = raw["tasks"]
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, str) for t in tasks):
         raise ConfigError(f"{where}: tasks: expected a non-empty list of task ids")
-    seeds = raw.get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds) or len(set(seeds)) != len(seeds):
-        raise ConfigError(f"{where}: seeds: expected a list of distinct integers")
+    seeds = _seed_list(raw.get("seeds", [0]), f"{where}: seeds")
     models = []
     for i, m in enumerate(raw["model"] if isinstance(raw["model"], list) else []):
         w = f"{where}: model[{i}]"
         if not isinstance(m, dict):
             raise ConfigError(f"{w}: expected a table")
-        _keys(m, w, {"name", "model", "config"}, {"name", "model"})
+        _keys(m, w, {"name", "model", "config", "seeds"}, {"name", "model"})
         if not isinstance(m.get("config", {}), dict):
             raise ConfigError(f"{w}: config: expected a table")
-        models.append(PlanModel(str(m["name"]), str(m["model"]), dict(m.get("config", {}))))
+        own = tuple(_seed_list(m["seeds"], f"{w}: seeds")) if "seeds" in m else None
+        models.append(PlanModel(str(m["name"]), str(m["model"]), dict(m.get("config", {})), own))
     if not models:
         raise ConfigError(f"{where}: model: expected at least one [[model]] table")
     names = [m.name for m in models]
@@ -226,7 +238,7 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         for m in plan.models:
             if only and m.name not in only:
                 continue
-            for seed in plan.seeds:
+            for seed in plan.seeds_of(m):
                 path = Path(results) / record_filename(task_id, m.name, m.config, seed, task.dataset.meta.content_hash)
                 if path.exists():
                     try:

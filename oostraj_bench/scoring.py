@@ -93,6 +93,42 @@ def strata_labels(inputs: Inputs, truth: Truth) -> dict[str, np.ndarray]:
     }
 
 
+#: The share of windows whose SUM :func:`sum_distribution` reports the share of (the worst 1%).
+WORST_FRACTION = 0.01
+
+
+def sum_distribution(window_sum: np.ndarray) -> dict[str, float | int]:
+    """How the total SUM is spread over the windows: the median window SUM, and the share of the
+    total held by the worst :data:`WORST_FRACTION` of windows.
+
+    Args:
+        window_sum: (B,) per-window SUM (finite, >= 0).
+
+    Returns:
+        ``{"sum_median", "sum_worst1pct_share", "sum_worst1pct_n"}``: the median; the sum over the
+        ``ceil(1% of B)`` windows with the largest SUM divided by the sum over all windows (0 when
+        the total is 0, NaN for no window); and that number of windows.
+    """
+    v = np.asarray(window_sum, dtype=np.float64)
+    B = v.shape[0]
+    if B == 0:
+        return {"sum_median": float("nan"), "sum_worst1pct_share": float("nan"), "sum_worst1pct_n": 0}
+    k = int(np.ceil(WORST_FRACTION * B - 1e-9))
+    total = float(v.sum())
+    worst = float(np.sort(v)[B - k:].sum())
+    return {"sum_median": float(np.median(v)), "sum_worst1pct_share": worst / total if total > 0 else 0.0,
+            "sum_worst1pct_n": k}
+
+
+def per_scene_sums(window_sum: np.ndarray, clusters: np.ndarray) -> dict[str, list]:
+    """``{scene_id: [sum of SUM, number of windows]}`` over the windows (B,) of each scene (B,),
+    so that boards can compare two records on the same windows scene by scene (paired)."""
+    keys, inv = np.unique(np.asarray(clusters).astype(str), return_inverse=True)
+    sums = np.bincount(inv, weights=np.asarray(window_sum, dtype=np.float64), minlength=len(keys))
+    counts = np.bincount(inv, minlength=len(keys))
+    return {str(k): [float(s), int(c)] for k, s, c in zip(keys, sums, counts)}
+
+
 def score(
     pred: Prediction,
     inputs: Inputs,
@@ -103,15 +139,17 @@ def score(
     """Score ``pred``: headline metrics with intervals, strata, and per-horizon curves.
 
     Returns a JSON-ready dict ``{"n_windows", "n_scenes", "metrics": {name: estimate},
-    "strata": {kind: {label: {name: estimate}}}, "curves": {...}}`` where an estimate is
-    ``{"mean", "lo", "hi", "n_windows", "n_scenes"}``.
+    "distribution": {"sum_median", "sum_worst1pct_share", "sum_worst1pct_n"},
+    "per_scene": {scene_id: [sum of SUM, windows]}, "strata": {kind: {label: {name: estimate}}},
+    "curves": {...}}`` where an estimate is ``{"mean", "lo", "hi", "n_windows", "n_scenes"}``
+    (see :func:`sum_distribution` and :func:`per_scene_sums`).
     """
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below, naming the window
         pw = per_window(pred, truth)
     check_finite(pw, inputs)
     names = list(pw)
     values = np.stack([pw[n] for n in names], axis=1)
-    clusters = inputs.scene_id
+    clusters = truth.scene_id
     headline = cluster_bootstrap(values, clusters, n_boot=n_boot, seed=seed)
     strata: dict[str, dict[str, dict[str, Any]]] = {}
     main = [names.index(n) for n in ("sum", "mse_d", "mse_p", "ade_d", "ade_p") if n in names]
@@ -133,8 +171,10 @@ def score(
             raise ScoringError(f"metric {n}: {e.n_windows} of {B} windows scored, mean {e.mean!r}")
     return {
         "n_windows": B,
-        "n_scenes": int(len(set(inputs.scene_id.tolist()))),
+        "n_scenes": int(len(set(truth.scene_id.tolist()))),
         "metrics": {n: e.as_dict() for n, e in zip(names, headline)},
+        "distribution": sum_distribution(pw["sum"]),
+        "per_scene": per_scene_sums(pw["sum"], clusters),
         "strata": strata,
         "curves": curves,
     }

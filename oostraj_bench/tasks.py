@@ -16,10 +16,10 @@ import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from oostraj_bench.config import from_dict, load_config_file
-from oostraj_bench.errors import DataError, TaskError
+from oostraj_bench.errors import ConfigError, DataError, TaskError
 from oostraj_bench.names import check_task_name
 from oostraj_bench.storage import Dataset, read_dataset
 from oostraj_bench.windows import WindowSpec
@@ -33,44 +33,74 @@ class TaskSpec:
     path); ``producer`` is the ``module:function`` that writes the dataset, called as
     ``producer(config: dict, out: Path, workers: int, progress: bool) -> str`` (content hash);
     an empty ``producer`` marks a real-data task, whose data the user imports (``oostraj import``)
-    and passes with ``--data``.
+    and passes with ``--data``. ``deprecated``: why the task should no longer be used ("" for a
+    current task); a deprecated task stays registered so that its records can be reproduced.
     """
 
     id: str
     summary: str
     config: str
     producer: str = "generators.pipeline:generate"
+    deprecated: str = ""
 
 
 #: The data producer of synthetic task configs.
 DEFAULT_PRODUCER = "generators.pipeline:generate"
 
 
+#: Why the v1 tasks are deprecated (issue 11): shown by ``oostraj tasks`` and on the board.
+V1_DEPRECATED = ("v1: test windows overlap (future-GPS and masked cross-window leaks), scene pooling unchecked, "
+                 "test cameras may equal training cameras; use the v2 tasks")
+#: The same for the moving-camera v1 tasks, which have no v2 yet.
+V1_EGO_DEPRECATED = ("v1: test windows overlap (future-GPS leak), scene pooling unchecked; "
+                     "leak-free ego tasks are to come in v2")
+
 _BUILTIN = (
+    TaskSpec("synth-urban-static-v2",
+             "SUMO grid, pedestrians and vehicles, a pole-mounted camera anywhere beside the streets; leak-free "
+             "val/test windows, val/test cameras kept from training ones, per-scene world frames",
+             "generators/configs/synth-urban-static-v2.toml"),
+    TaskSpec("synth-urban-static-v2-mini",
+             "a small synth-urban-static-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-static-v2-mini.toml"),
+    TaskSpec("synth-urban-masked-v2",
+             "the paper's masked protocol on denser, longer SUMO grid scenes: a visible target is masked; "
+             "a target is never context in an overlapping val/test window",
+             "generators/configs/synth-urban-masked-v2.toml"),
+    TaskSpec("synth-urban-masked-v2-mini",
+             "a small synth-urban-masked-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-masked-v2-mini.toml"),
+    TaskSpec("synth-urban-static-calib-v2",
+             "synth-urban-static-v2's scenes with a causal calibration history: (sensor, box) pairs of other "
+             "agents seen by the camera in the 30 s before each window",
+             "generators/configs/synth-urban-static-calib-v2.toml"),
+    TaskSpec("synth-urban-static-calib-v2-mini",
+             "a small synth-urban-static-calib-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-static-calib-v2-mini.toml"),
     TaskSpec("synth-urban-static-v1",
              "SUMO grid, pedestrians and vehicles, pole-mounted camera at an intersection",
-             "generators/configs/synth-urban-static-v1.toml"),
+             "generators/configs/synth-urban-static-v1.toml", deprecated=V1_DEPRECATED),
     TaskSpec("synth-urban-static-mini",
              "a small synth-urban-static for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-static-mini.toml"),
+             "generators/configs/synth-urban-static-mini.toml", deprecated=V1_DEPRECATED),
     TaskSpec("synth-urban-ego-v1",
              "SUMO grid with buildings, pedestrians and vehicles, camera on a moving SUMO vehicle",
-             "generators/configs/synth-urban-ego-v1.toml"),
+             "generators/configs/synth-urban-ego-v1.toml", deprecated=V1_EGO_DEPRECATED),
     TaskSpec("synth-urban-ego-mini",
              "a small synth-urban-ego for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-ego-mini.toml"),
+             "generators/configs/synth-urban-ego-mini.toml", deprecated=V1_EGO_DEPRECATED),
     TaskSpec("synth-highway-ego-v1",
              "highway-env highway, vehicles, camera on the ego vehicle facing forward",
-             "generators/configs/synth-highway-ego-v1.toml"),
+             "generators/configs/synth-highway-ego-v1.toml", deprecated=V1_EGO_DEPRECATED),
     TaskSpec("synth-highway-ego-mini",
              "a small synth-highway-ego for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-highway-ego-mini.toml"),
+             "generators/configs/synth-highway-ego-mini.toml", deprecated=V1_EGO_DEPRECATED),
     TaskSpec("synth-urban-masked-v1",
              "the paper's masked protocol on SUMO grid scenes: a visible target is masked",
-             "generators/configs/synth-urban-masked-v1.toml"),
+             "generators/configs/synth-urban-masked-v1.toml", deprecated=V1_DEPRECATED),
     TaskSpec("synth-urban-masked-mini",
              "a small synth-urban-masked for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-masked-mini.toml"),
+             "generators/configs/synth-urban-masked-mini.toml", deprecated=V1_DEPRECATED),
     TaskSpec("vifi-paper", "Vi-Fi (real, user-supplied: oostraj import vifi), the released code's split, made deterministic",
              "oostraj_bench/datasets/configs/vifi-paper.toml", producer=""),
     TaskSpec("vifi-clean", "Vi-Fi (real, user-supplied: oostraj import vifi --protocol clean), split by sequence",
@@ -151,10 +181,59 @@ def resolve(dotted: str) -> Callable[..., Any]:
         raise TaskError(f"cannot load {dotted!r}: {exc}") from None
 
 
+#: Where a maintainer gives the held-out test seed: the seed itself, or a file holding it.
+TEST_SEED_ENV = "OOSTRAJ_TEST_SEED"
+TEST_SEED_FILE_ENV = "OOSTRAJ_TEST_SEED_FILE"
+
+
+def _repository_root() -> Path | None:
+    """The source checkout this package runs from (the folder holding ``.git`` above it), if any."""
+    root = Path(__file__).resolve().parents[1]
+    return root if (root / ".git").exists() else None
+
+
+def _parse_seed(text: str, where: str) -> int:
+    text = text.strip()
+    if not text.isdigit() or len(text) > 200:
+        raise ConfigError(f"{where}: expected a decimal integer >= 0 (the value is not echoed here)")
+    return int(text)
+
+
+def held_out_test_seed(environ: Mapping[str, str] | None = None) -> int | None:
+    """The maintainer's held-out test seed, or None: ``$OOSTRAJ_TEST_SEED`` (a decimal integer >= 0;
+    a large random one, e.g. 128 bits, cannot be guessed) or the contents of the file named by
+    ``$OOSTRAJ_TEST_SEED_FILE``, which must lie outside the repository. It redraws the test
+    split's scenes at generation and is never stored in a dataset. Errors never echo it.
+    """
+    env = os.environ if environ is None else environ
+    value, path = env.get(TEST_SEED_ENV, ""), env.get(TEST_SEED_FILE_ENV, "")
+    if value and path:
+        raise ConfigError(f"{TEST_SEED_ENV} and {TEST_SEED_FILE_ENV}: both are set; set only one")
+    if value:
+        return _parse_seed(value, TEST_SEED_ENV)
+    if not path:
+        return None
+    p = Path(path).expanduser().resolve()
+    root = _repository_root()
+    if root is not None and p.is_relative_to(root):
+        raise ConfigError(f"{TEST_SEED_FILE_ENV}: {p} is inside the repository {root}; keep the held-out seed outside it")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{TEST_SEED_FILE_ENV}: cannot read {p}: {exc.__class__.__name__}") from None
+    return _parse_seed(text, f"{TEST_SEED_FILE_ENV} ({p})")
+
+
 def cache_path(task_id: str, config: dict[str, Any]) -> Path:
-    """Where the cache keeps the dataset of ``task_id`` generated from ``config``."""
+    """Where the cache keeps the dataset of ``task_id`` generated from ``config``; under a held-out
+    test seed (:func:`held_out_test_seed`) a folder of its own, named by a digest of the seed, so
+    that public and held-out data never share a cache entry."""
     check_task_name(task_id, "task name")
-    return home() / "datasets" / task_id / config_hash(config)[:16]
+    key = config_hash(config)[:16]
+    seed = held_out_test_seed()
+    if seed is not None:
+        key += "-held-out-" + hashlib.sha256(f"oostraj held-out test seed\n{seed}".encode()).hexdigest()[:12]
+    return home() / "datasets" / task_id / key
 
 
 #: The function that fills a synthetic task config's defaults, as its datasets store it.

@@ -95,8 +95,8 @@ def test_score_intervals_over_three_test_scenes(tmp_path: Path) -> None:
     ds = read_dataset(write_hand_dataset(tmp_path / "d", {s: scene for s in ids},
                                          {"train": ids[:1], "test": ids[1:]}, n_frames=40))
     w = build_windows(ds, "test", WindowSpec(t_obs=10, t_pred=10, stride=10, max_context=2, min_context=2), seed=0)
-    assert len(w) == 9 and sorted(set(w.inputs.scene_id)) == ids[1:]
-    off = np.select([w.inputs.scene_id == "s0001", w.inputs.scene_id == "s0002"], [0.0, 5.0], 50.0)
+    assert len(w) == 9 and sorted(set(w.truth.scene_id)) == ids[1:]
+    off = np.select([w.truth.scene_id == "s0001", w.truth.scene_id == "s0002"], [0.0, 5.0], 50.0)
     den, fut = w.truth.box_obs.astype(np.float64).copy(), w.truth.box_future.astype(np.float64).copy()
     den[..., 0] += off[:, None]
     fut[..., 0] += off[:, None]
@@ -112,6 +112,6 @@ def test_score_intervals_over_three_test_scenes(tmp_path: Path) -> None:
     assert m["ade_p"]["lo"] == pytest.approx(0.0, abs=1e-12) and m["sum"]["n_scenes"] == 3
     assert m["mse_d"]["mean"] == pytest.approx(per_scene_sum.mean() / 2)
     # and the same numbers by the explicit loop over scenes
-    sums = per_scene_sum[np.searchsorted(ids[1:], w.inputs.scene_id.astype(str))]
-    lo, hi = _explicit(sums, w.inputs.scene_id, 1000, 0, 0.95)
+    sums = per_scene_sum[np.searchsorted(ids[1:], w.truth.scene_id.astype(str))]
+    lo, hi = _explicit(sums, w.truth.scene_id, 1000, 0, 0.95)
     assert m["sum"]["lo"] == pytest.approx(lo, abs=1e-12) and m["sum"]["hi"] == pytest.approx(hi)

@@ -246,7 +246,7 @@ def test_negative_seeds_in_seeds_and_in_a_plan_are_refused(models, data: Path, t
     one_line_error(code, err, "--seeds '0,-2': seeds must be integers >= 0")
     code, _, err = run(capsys, "run-plan", str(_plan(tmp_path, "[0, -1]")), "--data", f"{TASK}={data}",
                        "--results", str(tmp_path / "out"))
-    one_line_error(code, err, "plan.toml: seeds: -1: expected integers >= 0")
+    one_line_error(code, err, "plan.toml: seeds: expected a list of distinct integers >= 0")
     assert not (tmp_path / "out").exists()
 
 

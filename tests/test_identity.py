@@ -317,3 +317,18 @@ def test_restricted_unpickler_refuses_allocation_bombs(tmp_path: Path) -> None:
         back = load_restricted(f)
         np.testing.assert_array_equal(back["x"][0], ok["x"][0])
         assert back["b"] == b"ab" and back["ba"] == bytearray(b"c") and back["s"] == {1, 2}
+
+
+def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path, tiny_task) -> None:
+    from oostraj_bench.leaderboard import render_html
+    from oostraj_bench.tasks import default_registry
+
+    rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)
+    recs = [_record(rec, task="synth-urban-static-v1"), _record(rec, task="synth-urban-static-v2")]
+    md = render_markdown(recs)
+    reason = default_registry().get("synth-urban-static-v1").deprecated
+    assert reason and not default_registry().get("synth-urban-static-v2").deprecated
+    assert md.index("## synth-urban-static-v2") < md.index("## synth-urban-static-v1")
+    v1 = md[md.index("## synth-urban-static-v1"):]
+    assert v1.splitlines()[2].startswith("**Deprecated**:") and "**Deprecated**" not in md[:md.index("## synth-urban-static-v1")]
+    assert "<p class='deprecated'><b>Deprecated</b>" in render_html(recs)

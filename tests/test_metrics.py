@@ -129,7 +129,9 @@ def test_paper_metrics_match_the_released_torch_mse_loss(t_pred: int) -> None:
     np.testing.assert_allclose(M.mse_p(den, pf, obs, fut), ref_p, rtol=1e-10)
     np.testing.assert_allclose(M.mse_p_future(pf, fut), [_released_mse(pf[i], fut[i]) for i in range(B)], rtol=1e-10)
     nan = np.full((B, T, 2), np.nan)
-    truth = Truth(obs, fut, nan, np.full((B, t_pred, 2), np.nan), None, np.full(B, "fov", dtype=object), np.zeros(B))
+    truth = Truth(obs, fut, nan, np.full((B, t_pred, 2), np.nan), None, np.full(B, "fov", dtype=object), np.zeros(B),
+                  np.full(B, "s0000", dtype=object), np.zeros(B, np.int64), np.arange(B).astype(str).astype(object),
+                  np.full((B, 1), "", dtype=object))
     pw = per_window(Prediction(den, pf), truth)
     np.testing.assert_allclose(pw["sum"], ref_d + ref_p, rtol=1e-10)
     # the mean over windows is the released figure over the whole batch (every window has T steps)

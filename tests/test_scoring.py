@@ -55,7 +55,7 @@ def test_oracle_is_near_exact_without_noise_and_beats_the_baselines(synth_path: 
     assert M.ade(pred.future_box, w.truth.box_future).max() < 3.0
     task = load_task("tiny-test", data=tiny_dataset, progress=False)
     oracle = evaluate_oracle(task, n_boot=20)
-    assert oracle.reference and oracle.name.startswith("Oracle")
+    assert oracle.reference and oracle.name.startswith("True-camera reference")
     # The tiny task's single test scene has its targets a few metres from the pole, where GPS
     # error dominates; the oracle still beats a camera estimated per window.
     base = evaluate(task, "baselines.geometric:HomographyCV", n_boot=20)

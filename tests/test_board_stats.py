@@ -1,0 +1,213 @@
+"""The board's statistics: the SUM distribution (median, worst 1%'s share) and per-scene sums in
+every record, the paired scene bootstrap, and the board's floors and marks."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import synthetic_dataset
+from oostraj_bench.bootstrap import paired_cluster_bootstrap
+from oostraj_bench.harness import load_task
+from oostraj_bench.leaderboard import BELOW_FLOOR, TIED, group_rows, render_html, render_markdown, row_marks
+from oostraj_bench.protocol import Prediction
+from oostraj_bench.results import ResultRecord, read_records
+from oostraj_bench.scoring import per_scene_sums, per_window, score, sum_distribution
+from oostraj_bench.storage import read_dataset, write_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# --- the paired bootstrap ---------------------------------------------------------------------
+
+
+def test_paired_bootstrap_of_identical_rows_is_exactly_zero() -> None:
+    sums, counts = np.array([3.0, 50.0, 7.5, 0.2]), np.array([3, 10, 5, 1])
+    d = paired_cluster_bootstrap(sums, counts, sums.copy(), counts.copy(), n_boot=500, seed=3)
+    assert (d.mean, d.lo, d.hi) == (0.0, 0.0, 0.0) and d.n_windows == 19 and d.n_scenes == 4
+
+
+def test_paired_bootstrap_of_a_row_better_in_every_scene_is_below_zero() -> None:
+    """Lower in every scene, by very different amounts, on scenes of very different levels: an
+    unpaired comparison would overlap, the paired one is entirely below 0."""
+    counts = np.array([10, 10, 10, 10])
+    b = np.array([10.0, 1000.0, 50.0, 300.0])
+    a = b - np.array([0.5, 20.0, 1.0, 3.0])
+    d = paired_cluster_bootstrap(a, counts, b, counts, n_boot=1000, seed=0)
+    assert d.hi < 0 and d.mean == pytest.approx(-24.5 / 40)
+
+
+def test_paired_bootstrap_matches_a_hand_computed_case() -> None:
+    """Two scenes of one window each, differences 1 and 3: a resample is both scenes once (mean
+    difference 2), scene 0 twice (1) or scene 1 twice (3), each with probability 1/4, so the 95%
+    interval is [1, 3] around 2. With unequal counts the point estimate is the difference of the
+    window means (not of the scene means)."""
+    d = paired_cluster_bootstrap(np.array([2.0, 4.0]), np.array([1, 1]), np.array([1.0, 1.0]), np.array([1, 1]),
+                                 n_boot=2000, seed=0)
+    assert (d.mean, d.lo, d.hi) == (2.0, 1.0, 3.0)
+    d = paired_cluster_bootstrap(np.array([3.0, 0.0]), np.array([3, 1]), np.array([0.0, 4.0]), np.array([3, 1]))
+    assert d.mean == pytest.approx(3 / 4 - 4 / 4)
+
+
+# --- the distribution of SUM and the per-scene sums in every record --------------------------
+
+
+def test_sum_distribution_by_hand() -> None:
+    v = np.arange(1.0, 201.0)  # 200 windows: the worst 1% is the 2 largest
+    d = sum_distribution(v)
+    assert d["sum_worst1pct_n"] == 2 and d["sum_worst1pct_share"] == pytest.approx((200 + 199) / v.sum())
+    assert d["sum_median"] == 100.5
+    d = sum_distribution(np.r_[np.zeros(100), 50.0])  # 101 windows: ceil(1.01) = 2
+    assert d["sum_worst1pct_n"] == 2 and d["sum_worst1pct_share"] == 1.0 and d["sum_median"] == 0.0
+    d = sum_distribution(np.r_[np.ones(99), 101.0])  # 100 windows: exactly 1
+    assert d["sum_worst1pct_n"] == 1 and d["sum_worst1pct_share"] == pytest.approx(101 / 200)
+    assert sum_distribution(np.zeros(7))["sum_worst1pct_share"] == 0.0
+
+
+def test_per_scene_sums_by_hand() -> None:
+    got = per_scene_sums(np.array([1.0, 2.0, 4.0, 8.0, 16.0]), np.array(["b", "a", "b", "c", "b"], dtype=object))
+    assert got == {"a": [2.0, 1], "b": [21.0, 3], "c": [8.0, 1]}
+
+
+@pytest.fixture(scope="module")
+def task(tmp_path_factory: pytest.TempPathFactory):
+    root = tmp_path_factory.mktemp("board")
+    ds = read_dataset(synthetic_dataset(root / "raw", n_scenes=5, noise_m=0.5))
+    ds.meta = dataclasses.replace(ds.meta, splits={"train": ["s0000"], "val": ["s0001"], "test": ["s0002", "s0003", "s0004"]},
+                                  config={"task": {"name": "synthetic-test", "seed": 0},
+                                          "windows": {"t_obs": 20, "t_pred": 10, "stride": 10, "max_context": 3,
+                                                      "min_context": 2}})
+    write_dataset(root / "data", ds)
+    return load_task("synthetic-test", data=root / "data", progress=False)
+
+
+def test_every_score_has_the_distribution_and_the_per_scene_sums(task) -> None:
+    t = task.test
+    rng = np.random.default_rng(0)
+    pred = Prediction(t.truth.box_obs + rng.normal(0, 5, t.truth.box_obs.shape),
+                      t.truth.box_future + rng.normal(0, 20, t.truth.box_future.shape))
+    s = score(pred, t.inputs, t.truth, n_boot=20)
+    window_sum = per_window(pred, t.truth)["sum"]
+    assert s["distribution"] == sum_distribution(window_sum)
+    assert s["distribution"]["sum_median"] == pytest.approx(np.median(window_sum))
+    assert set(s["per_scene"]) == {"s0002", "s0003", "s0004"}
+    assert sum(c for _, c in s["per_scene"].values()) == len(t) == s["metrics"]["sum"]["n_windows"]
+    assert sum(v for v, _ in s["per_scene"].values()) / len(t) == pytest.approx(s["metrics"]["sum"]["mean"])
+    for scene, (total, n) in s["per_scene"].items():
+        sel = t.truth.scene_id == scene
+        assert n == int(sel.sum()) and total == pytest.approx(window_sum[sel].sum())
+
+
+# --- the board: floors, marks, columns --------------------------------------------------------
+
+SCENES = ("s1", "s2", "s3")
+N_PER_SCENE = 10
+
+
+def _record(name: str, scene_means: tuple[float, ...] | None, model: str | None = None, mean: float | None = None,
+            protocol: dict | None | str = "checked", dist: dict | None = None, reference: bool = False,
+            seed: int = 0) -> ResultRecord:
+    """A record on task ``t`` whose SUM is ``scene_means`` per scene (10 windows each)."""
+    if scene_means is not None:
+        mean = float(np.mean(scene_means))
+    est = {"mean": mean, "lo": mean - 1, "hi": mean + 1, "n_windows": 30, "n_scenes": 3}
+    sc: dict = {"n_windows": 30, "n_scenes": 3, "metrics": {"sum": est, "mse_d": dict(est), "mse_p": dict(est)}}
+    if scene_means is not None:
+        sc["per_scene"] = {s: [m * N_PER_SCENE, N_PER_SCENE] for s, m in zip(SCENES, scene_means)}
+    if dist is not None:
+        sc["distribution"] = dist
+    extra = {}
+    if protocol == "checked":
+        extra["protocol"] = {"shuffled": True, "batch_checked": 30, "max_batch_diff_px": 0.0}
+    elif protocol is not None:
+        extra["protocol"] = protocol
+    return ResultRecord(task="t", task_hash="ab" * 32, model=model or f"pkg.m:{name}", name=name, config={},
+                        seed=seed, score=sc, timing={}, peak_rss_mb=1.0, n_windows={"test": 30},
+                        package_version="0", git_commit="x", date="2024-01-01", reference=reference, extra=extra)
+
+
+FILE_PROTOCOL = {"shuffled": False, "batch_checked": 0, "max_batch_diff_px": None,
+                 "reason": "predictions file: the harness runs none of the submitter's code"}
+
+
+@pytest.fixture()
+def records() -> list[ResultRecord]:
+    return [
+        _record("MeanBox", (10.0, 10.0, 10.0), model="baselines.constant:MeanBox"),
+        _record("ContextMean", (12.0, 12.0, 12.0), model="baselines.constant:ContextMean"),
+        _record("Good", (2.0, 3.0, 4.0), dist={"sum_median": 2.5, "sum_worst1pct_share": 0.2, "sum_worst1pct_n": 1}),
+        _record("Twin", (2.1, 2.9, 4.05)),                   # within the noise of Good
+        _record("File", (5.0, 5.0, 5.0), protocol=FILE_PROTOCOL),
+        _record("Bad", (9.0, 11.0, 10.5)),                   # does not beat MeanBox: differences -1, 1, 0.5
+        _record("Old", None, mean=11.0, protocol=None),      # an old record: no per-scene sums, no protocol block
+        _record("Reference", (0.5, 0.5, 0.5), reference=True, protocol={**FILE_PROTOCOL, "reason": "reference"}),
+    ]
+
+
+def _marks(records: list[ResultRecord]) -> dict[str, list[str]]:
+    (board,) = group_rows(records)
+    m = row_marks(board.rows)
+    return {row.name: syms for row, syms in zip(board.rows, m.symbols)}
+
+
+def test_submissions_that_do_not_beat_the_better_floor_or_the_row_above_are_marked(records) -> None:
+    marks = _marks(records)
+    assert marks["Bad"] == [BELOW_FLOOR]           # the interval of Bad - MeanBox, [-1, 1], is not below 0
+    assert marks["Twin"] == [TIED]                 # Twin - Good: [-0.1, 0.1] contains 0
+    assert marks["Good"] == [] and marks["File"] == ["†"]
+    assert marks["Old"] == ["‡"]                   # no per-scene sums: no floor or tie mark; written before the check
+    assert marks["MeanBox"] == marks["ContextMean"] == marks["Reference"] == []
+
+
+def test_marks_compare_with_the_better_floor_and_the_submission_above(records) -> None:
+    """With ContextMean the only floor, Bad (10.2) beats it in every scene; without floors
+    nothing is marked below a floor. Twin compared with a row just above it that is a reference
+    (not a submission) would not be tied."""
+    no_meanbox = [r for r in records if r.name != "MeanBox"]
+    assert _marks(no_meanbox)["Bad"] == []
+    no_floors = [r for r in no_meanbox if r.name != "ContextMean"]
+    assert BELOW_FLOOR not in sum(_marks(no_floors).values(), [])
+    close_ref = no_floors + [_record("Ref2", (2.05, 2.95, 4.02), reference=True)]
+    assert _marks(close_ref)["Twin"] == [TIED]     # still compared with Good, not with Ref2 above it
+
+
+def test_rows_of_several_seeds_pair_their_mean_per_scene_sums() -> None:
+    floor = _record("MeanBox", (10.0, 10.0, 10.0), model="baselines.constant:MeanBox")
+    # seed 0 alone would be tied with the floor, the mean over the two seeds beats it in every scene
+    seeds = [_record("S", (9.0, 11.0, 10.5), seed=0), _record("S", (7.0, 5.0, 6.5), seed=1)]
+    assert _marks([floor, *seeds])["S"] == []
+    assert _marks([floor, seeds[0]])["S"] == [BELOW_FLOOR]
+
+
+def test_the_markdown_and_html_boards_show_the_distribution_floors_and_marks(records) -> None:
+    md = render_markdown(records)
+    assert "| Model | Seeds | SUM | SUM median | worst-1% share of SUM | MSE-D |" in md
+    good = next(line for line in md.splitlines() if line.startswith("| Good "))
+    assert "| 2.50 | 20% |" in good
+    old = next(line for line in md.splitlines() if line.startswith("| Old "))
+    assert "| n/a | n/a |" in old and old.split("|")[1].rstrip().endswith("‡")
+    meanbox = next(line for line in md.splitlines() if line.startswith("| MeanBox "))
+    assert "(floor, not a submission)" in meanbox and "**" not in meanbox
+    assert "- † per-window protocol not checked: predictions file: the harness runs none of the submitter's code." in md
+    assert f"- {BELOW_FLOOR} does not beat the better floor (MeanBox, SUM 10)" in md
+    assert f"- {TIED} within the noise of the submission above it" in md
+    bad = next(line for line in md.splitlines() if line.startswith("| Bad "))
+    assert bad.split("|")[1].rstrip().endswith(BELOW_FLOOR)
+    html = render_html(records)
+    assert "<th>SUM median</th><th>worst-1% share of SUM</th>" in html
+    assert "per-window protocol not checked: predictions file" in html and f">{BELOW_FLOOR}</span>" in html
+    assert "SUM minus MeanBox: " in html  # the interval behind a mark, on hover
+
+
+def test_the_board_still_renders_the_published_records() -> None:
+    recs, problems = read_records(REPO / "leaderboard" / "results")
+    assert len(recs) > 100 and not problems
+    md = render_markdown(recs)
+    html = render_html(recs)
+    boards = group_rows(recs)
+    assert md.count("\n## ") >= len(boards) and html.count("<table class='board'>") >= len(boards)
+    # old records: no distribution (n/a) and no per-scene sums (no floor or tie marks)
+    assert "| n/a | n/a |" in md and BELOW_FLOOR not in md.replace(f"marked {BELOW_FLOOR}", "")

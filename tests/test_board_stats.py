@@ -209,5 +209,11 @@ def test_the_board_still_renders_the_published_records() -> None:
     html = render_html(recs)
     boards = group_rows(recs)
     assert md.count("\n## ") >= len(boards) and html.count("<table class='board'>") >= len(boards)
-    # old records: no distribution (n/a) and no per-scene sums (no floor or tie marks)
-    assert "| n/a | n/a |" in md and BELOW_FLOOR not in md.replace(f"marked {BELOW_FLOOR}", "")
+    sections = {sec.split("\n", 1)[0].strip(): sec for sec in md.split("\n## ")[1:]}
+    # v1 records predate the distribution and the per-scene sums: n/a, and no floor or tie marks
+    v1 = sections["synth-urban-static-v1"]
+    assert "| n/a | n/a |" in v1 and BELOW_FLOOR not in v1 and "**Deprecated**" in v1
+    # v2 records have both: the default OOSTraj does not beat the floor on static-v2 (README)
+    v2 = sections["synth-urban-static-v2"]
+    oostraj = next(line for line in v2.splitlines() if line.startswith("| OOSTraj "))
+    assert BELOW_FLOOR in oostraj.split("|")[1] and "| n/a | n/a |" not in v2 and "**Deprecated**" not in v2

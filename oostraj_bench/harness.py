@@ -38,7 +38,7 @@ from oostraj_bench.results import ResultRecord, write_record
 from oostraj_bench.scoring import score
 from oostraj_bench.storage import Dataset, read_dataset
 from oostraj_bench.tasks import Registry, cached_dataset, check_official, config_hash, default_registry, window_spec
-from oostraj_bench.windows import Inputs, WindowSet, build_windows
+from oostraj_bench.windows import Inputs, WindowSet, build_windows, take_windows
 
 
 @dataclass
@@ -206,15 +206,6 @@ def copy_model(model: Any, model_spec: str) -> Any:
                          "harness checks the per-window protocol with a copy that predicts sampled windows alone") from None
 
 
-def take_inputs(inputs: Inputs, idx: np.ndarray) -> Inputs:
-    """The windows at integer index array ``idx`` of ``inputs`` (optional fields stay None)."""
-    kw = {}
-    for f in fields(inputs):
-        v = getattr(inputs, f.name)
-        kw[f.name] = v[idx] if isinstance(v, np.ndarray) and v.ndim >= 1 else v
-    return Inputs(**kw)
-
-
 def take_prediction(pred: Prediction, idx: np.ndarray) -> Prediction:
     """The windows at integer index array ``idx`` of ``pred``."""
     return Prediction(*(None if v is None else v[idx] for v in
@@ -259,7 +250,7 @@ def _compare_singles(probe: Any, model_spec: str, inputs: Inputs, pred: Predicti
     worst = 0.0
     for i in np.asarray(sample, dtype=np.int64):
         idx = np.array([i])
-        one = read_only(take_inputs(inputs, idx))
+        one = read_only(take_windows(inputs, idx))
         wid = str(inputs.window_id[i])
         try:
             alone = validate_prediction(call_model(model_spec, "predict", probe.predict, one), one, model_spec)
@@ -324,7 +315,7 @@ def predict_per_window(model: Any, model_spec: str, inputs: Inputs, seed: int, t
     order = shuffled_order(B, seed, task_hash)
     sample = check_sample(B, seed, task_hash, n_check)
     probe = copy_model(model, model_spec)  # before the full predict: the copy never sees the batch
-    shuffled = read_only(take_inputs(inputs, order))
+    shuffled = read_only(take_windows(inputs, order))
     raw, wall, cpu = _timed(call_model, model_spec, "predict", model.predict, shuffled)
     pred = take_prediction(validate_prediction(raw, shuffled, model_spec), np.argsort(order))
     protocol = {"shuffled": True, **check_batch_invariance(probe, model_spec, inputs, pred, sample)}

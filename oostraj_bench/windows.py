@@ -198,7 +198,7 @@ class WindowSet:
 
     def subset(self, idx: np.ndarray) -> "WindowSet":
         """The windows at integer or boolean index ``idx``."""
-        return WindowSet(_take(self.inputs, idx), _take(self.truth, idx))
+        return WindowSet(take_windows(self.inputs, idx), take_windows(self.truth, idx))
 
 
 def window_keys(scene_id: np.ndarray, start: np.ndarray, target_id: np.ndarray) -> np.ndarray:
@@ -220,7 +220,9 @@ def opaque_window_ids(key: str, scene_id: np.ndarray, start: np.ndarray, target_
     return np.array([one(k) for k in window_keys(scene_id, start, target_id)], dtype=object)
 
 
-def _take(obj, idx):
+def take_windows(obj, idx):
+    """The windows at index ``idx`` of an :class:`Inputs` or :class:`Truth` (per-window arrays
+    indexed, scalars and None fields kept)."""
     kw = {}
     for f in fields(obj):
         v = getattr(obj, f.name)

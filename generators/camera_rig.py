@@ -44,6 +44,13 @@ class CameraConfig:
     quarter turns; redrawn, else refused). ``ego``: the camera sits ``forward_m`` ahead of a
     vehicle's footprint centre at ``mount_height_m``, along its heading. All are tilted down by
     ``pitch_deg``.
+
+    Moving camera only: ``carrier`` names the agent that carries the camera (e.g.
+    ``"veh:carrier"``, the SUMO source's dedicated carrier); "" lets the source choose (its own
+    carrier, else the vehicle recorded longest that travels farthest). ``ego_inputs``: give models
+    the carrier's own signals (noisy GPS and odometry over the observation, its traffic-free plan
+    over the future, :mod:`generators.ego_plan`), whose plan accelerates towards the carrier's
+    desired speed at ``ego_plan_accel_mps2`` (m/s^2) as on a free road.
     """
 
     mode: str = "static"
@@ -63,6 +70,9 @@ class CameraConfig:
     lateral_m: tuple[float, ...] = (5.5, 9.0)
     min_separation_m: float = 0.0
     min_separation_deg: float = 0.0
+    carrier: str = ""
+    ego_inputs: bool = False
+    ego_plan_accel_mps2: float = 1.5
 
     def __post_init__(self) -> None:
         w = "camera"
@@ -90,6 +100,16 @@ class CameraConfig:
                 self.min_separation_deg)
         require(not self.separated or self.placement == "continuous", f"{w}.min_separation_m",
                 "0 unless camera.placement = 'continuous'", self.min_separation_m)
+        require(isinstance(self.carrier, str), f"{w}.carrier", "an agent id (a string)", self.carrier)
+        require(not self.carrier or self.mode == "ego", f"{w}.carrier",
+                "'' unless camera.mode = 'ego' (a static camera has no carrier)", self.carrier)
+        require(isinstance(self.ego_inputs, bool), f"{w}.ego_inputs", "true or false", self.ego_inputs)
+        require(not self.ego_inputs or self.mode == "ego", f"{w}.ego_inputs",
+                "false unless camera.mode = 'ego' (a static camera never moves: there is no ego to sense)",
+                self.ego_inputs)
+        a = self.ego_plan_accel_mps2
+        require(isinstance(a, (int, float)) and not isinstance(a, bool) and np.isfinite(a) and 0 < a <= 10,
+                f"{w}.ego_plan_accel_mps2", "an acceleration in (0, 10] m/s^2", a)
 
     @property
     def separated(self) -> bool:

@@ -1,8 +1,10 @@
 """The generation pipeline: scenes -> camera, visibility, sensor noise -> one dataset on disk.
 
-Each scene is an independent SUMO simulation with its own seed, so scenes of different splits
-never share frames. Scenes run in worker processes (libsumo allows one simulation per process)
-and are assembled in scene order, so the dataset's bytes do not depend on the number of workers.
+Each scene is an independent simulation with its own seed, recorded by the task's scene source
+(:mod:`generators.sources`: SUMO, highway-env), so scenes of different splits never share frames;
+:func:`scene_tables` annotates it through the steps of :mod:`generators.annotate`. Scenes run in
+worker processes (libsumo allows one simulation per process) and are assembled in scene order,
+so the dataset's bytes do not depend on the number of workers.
 The dataset directory is written atomically: a failed run leaves nothing behind.
 
 Faults: one ``generate`` at a time writes a given ``out`` (an exclusive lock beside it); worker
@@ -21,7 +23,6 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -33,34 +34,30 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from oostraj_bench import __version__
-from oostraj_bench.camera import box_corners, project_boxes
 from oostraj_bench.camera_separation import closest
 from oostraj_bench.config import from_dict, require, to_dict
 from oostraj_bench.errors import ConfigError, DataError, GenerationError, OostrajError
-from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig, simulate_gps, simulate_odometry
+from oostraj_bench.noise import GpsNoiseConfig, OdometryNoiseConfig
 from oostraj_bench.progress import progress_bar
-from oostraj_bench.schema import CAMERA_ROTATION, DatasetMeta, table_from_columns
+from oostraj_bench.schema import DatasetMeta, table_from_columns
 from oostraj_bench.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
 from oostraj_bench.storage import Dataset, parquet_bytes, write_dataset_streaming
 from oostraj_bench.tasks import held_out_test_seed, window_spec
 from oostraj_bench.windows import WindowSpec, check_task_windows, count_windows
 
 from generators.output_lock import OutputBusyError, exclusive_output, lock_path  # noqa: F401 - re-exported
-from generators.workers import (Terminated, reclaim_sigterm, received_signals, scene_temp_prefix,
-                                sigterm_unwinds, stop_pool, stop_ray, sweep_scene_temporaries, worker_init)
+from generators.workers import (Terminated, reclaim_sigterm, received_signals, sigterm_unwinds, stop_pool,
+                                stop_ray, sweep_scene_temporaries, worker_init)
 
-from generators.buildings import (
-    BuildingsConfig,
-    blocked_fraction,
-    distance_to_buildings,
-    drop_containing,
-    place_buildings,
-)
-from generators.camera_rig import CameraConfig, ego_poses, grid_junctions, junction_pole, pole_camera
-from generators.highway import HighwayConfig, record_highway
-from generators.scene_plan import ScenePlan, WorldTransform, grid_centre, plan_scenes, scene_seed  # noqa: F401
-from generators.sumo_grid import RecordedTracks, SumoGridConfig, build_scenario, record
+from generators.annotate import (CameraView, agents_columns, building_occlusion, ego_signals, ego_view, project,
+                                 sensor_readings, static_view, tracks_columns, transformed)
+from generators.buildings import BuildingsConfig
+from generators.camera_rig import CameraConfig, grid_junctions, junction_pole
+from generators.recorded import RecordedTracks
+from generators.scene_plan import ScenePlan, grid_centre, plan_scenes, scene_seed  # noqa: F401
+from generators.sources import SceneSource, scene_source, source_names, source_tables
 from generators.visibility import VisibilityConfig, visibility
+
 
 @dataclass(frozen=True)
 class TaskSection:
@@ -85,41 +82,73 @@ class TaskSection:
         require(0 <= self.seed < 2**31 - 1, "task.seed", "an integer in [0, 2**31 - 1)", self.seed)
         f = self.split_fractions
         require(len(f) == 3 and all(x > 0 for x in f), "task.split_fractions", "three fractions > 0 (train, val, test)", f)
-        require(self.source in SOURCES, "task.source", f"one of {SOURCES}", self.source)
+        require(self.source in source_names(), "task.source", f"one of {source_names()}", self.source)
         require(np.isfinite(self.world_shift_m) and 0 <= self.world_shift_m <= 1e5, "task.world_shift_m",
                 "a distance in [0, 100000] metres", self.world_shift_m)
 
 
 SENSORS = ("gps", "odometry")
-SOURCES = ("sumo", "highway-env")
+#: The registered scene sources' names (:data:`generators.sources.SOURCES`).
+SOURCES = source_names()
+#: The config tables every task may have, besides its scene source's own (:func:`generators.sources.source_tables`).
+TASK_TABLES = ("task", "camera", "visibility", "noise", "windows", "buildings")
 
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """A parsed, validated synthetic-task config."""
+    """A parsed, validated synthetic-task config.
+
+    ``scene``: the config of the task's scene source (:func:`source`), e.g. a
+    :class:`generators.sumo_grid.SumoGridConfig` for ``task.source = "sumo"``.
+    """
 
     task: TaskSection
-    sumo: SumoGridConfig | None
+    scene: Any
     camera: CameraConfig
     visibility: VisibilityConfig
     gps: GpsNoiseConfig
     odometry: OdometryNoiseConfig
     buildings: BuildingsConfig
-    highway: HighwayConfig | None = None
     sensor: str = "gps"
     #: The scenes' plans (:func:`generators.scene_plan.plan_scenes`), drawn by :func:`generate`
     #: before the scenes run; empty: scene ``i`` runs from ``scene_seed(task.seed, i)`` alone.
     scenes: tuple[ScenePlan, ...] = ()
+    #: The task's window spec (the ego plans cover its ``t_pred`` frames).
+    windows: WindowSpec = WindowSpec()
+
+    @property
+    def source(self) -> SceneSource:
+        """The task's scene source (:mod:`generators.sources`)."""
+        return scene_source(self.task.source)
 
     @property
     def step_s(self) -> float:
         """Seconds between frames (the simulator's step)."""
-        return self.sumo.step_s if self.sumo is not None else self.highway.step_s
+        return self.source.step_s(self.scene)
+
+    def table(self, name: str) -> Any:
+        """The scene source's config where its table is ``name``, else None."""
+        return self.scene if self.source.table == name else None
+
+    @property
+    def sumo(self) -> Any:
+        """The ``[sumo]`` config (:class:`generators.sumo_grid.SumoGridConfig`), None for another source."""
+        return self.table("sumo")
+
+    @property
+    def highway(self) -> Any:
+        """The ``[highway]`` config (:class:`generators.highway.HighwayConfig`), None for another source."""
+        return self.table("highway")
 
 
 def parse_config(config: dict[str, Any]) -> GenerationConfig:
-    """Validate a task config dict (parsed TOML); unknown tables or keys name themselves."""
-    known = {"task", "sumo", "highway", "camera", "visibility", "noise", "windows", "buildings"}
+    """Validate a task config dict (parsed TOML); unknown tables or keys name themselves.
+
+    The scene source (``task.source``, :mod:`generators.sources`) parses its own table, refuses
+    the camera modes it cannot carry and buildings where its world has none; another source's
+    table is refused.
+    """
+    known = set(TASK_TABLES) | set(source_tables())
     unknown = sorted(set(config) - known)
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown table (expected one of: {', '.join(sorted(known))})")
@@ -133,18 +162,16 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
         raise ConfigError(f"noise.{extra[0]}: unknown key (expected one of: gps, odometry, sensor)")
     sensor = noise.get("sensor", "gps")
     require(sensor in SENSORS, "noise.sensor", f"one of {SENSORS}", sensor)
-    window_spec(config)
+    windows = window_spec(config)
     task = from_dict(TaskSection, config["task"], "task")
-    on_highway = task.source == "highway-env"
-    for table, wanted in (("sumo", not on_highway), ("highway", on_highway)):
-        if table in config and not wanted:
+    source = scene_source(task.source)
+    for table in source_tables():
+        if table in config and table != source.table:
             raise ConfigError(f"{table}: this table is for another source than task.source = {task.source!r}")
     camera = from_dict(CameraConfig, config.get("camera", {}), "camera")
-    if on_highway:
-        require(camera.mode == "ego", "camera.mode", "'ego' for task.source = 'highway-env'", camera.mode)
+    source.check_camera(camera.mode)
     buildings = from_dict(BuildingsConfig, config.get("buildings", {}), "buildings")
-    if on_highway:
-        require(not buildings.enabled, "buildings.enabled", "false for task.source = 'highway-env'", buildings.enabled)
+    source.check_buildings(buildings.enabled)
     if task.world_transform:
         require(not buildings.enabled, "task.world_transform", "false with buildings (their lots are laid "
                 "out in the grid's axes)", task.world_transform)
@@ -153,14 +180,14 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
                 "enough to guess in any frame)", task.world_transform)
     return GenerationConfig(
         task=task,
-        sumo=None if on_highway else SumoGridConfig.from_dict(config.get("sumo", {}), "sumo"),
-        highway=from_dict(HighwayConfig, config.get("highway", {}), "highway") if on_highway else None,
+        scene=source.parse(config.get(source.table, {})),
         camera=camera,
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
         odometry=from_dict(OdometryNoiseConfig, noise.get("odometry", {}), "noise.odometry"),
         buildings=buildings,
         sensor=sensor,
+        windows=windows,
     )
 
 
@@ -176,6 +203,28 @@ V1_KEYS = {
 }
 
 
+#: The keys of the tables as of identity v2 (issue 11). A key added since is stored in
+#: ``dataset.json`` only where a config sets it away from its default, so that every dataset made
+#: before keeps its stored config, and so its identity, when the code gains an option. The scene
+#: sources' tables keep theirs in the registry (:attr:`generators.sources.SceneSource.stored_keys`).
+V2_KEYS = {
+    "camera": V1_KEYS["camera"] + ("placement", "lateral_m", "min_separation_m", "min_separation_deg"),
+    "windows": V1_KEYS["windows"] + ("leak_free", "calib_history_s", "calib_max_agents", "calib_stride"),
+}
+
+
+def _stored(obj: Any, keys: tuple[str, ...] | None) -> dict[str, Any]:
+    """``obj`` (a config table's dataclass) as ``dataset.json`` stores it: every key of ``keys``
+    (those of identity v2), and a later key only where it is set away from its default; every
+    key where ``keys`` is None."""
+    d = to_dict(obj)
+    if keys is None:
+        return d
+    defaults = {f.name: f.default for f in dataclasses.fields(obj) if f.default is not dataclasses.MISSING}
+    return {k: v for k, v in d.items()
+            if k in keys or k not in defaults or v != json.loads(json.dumps(defaults[k]))}
+
+
 def _later_keys_set(obj: Any, table: str) -> bool:
     """Whether the dataclass ``obj`` of config table ``table`` sets a post-v1 key away from its default."""
     d = to_dict(obj)
@@ -186,14 +235,16 @@ def _later_keys_set(obj: Any, table: str) -> bool:
 
 def normalized_config(cfg: GenerationConfig, raw: dict[str, Any]) -> dict[str, Any]:
     """The full config with every default filled in, as stored in ``dataset.json`` (a v1-shaped
-    config without the post-v1 keys: :data:`V1_KEYS`)."""
+    config without the post-v1 keys: :data:`V1_KEYS`); the scene source's table under its name."""
     tables = {"task": cfg.task, "camera": cfg.camera, "windows": window_spec(raw)}
     full = any(_later_keys_set(obj, name) for name, obj in tables.items())
-    stored = {name: to_dict(obj) if full else {k: v for k, v in to_dict(obj).items() if k in V1_KEYS[name]}
+    stored = {name: _stored(obj, V2_KEYS.get(name)) if full
+              else {k: v for k, v in to_dict(obj).items() if k in V1_KEYS[name]}
               for name, obj in tables.items()}
+    source = cfg.source
     return {
         "task": stored["task"],
-        **({"sumo": to_dict(cfg.sumo)} if cfg.sumo is not None else {"highway": to_dict(cfg.highway)}),
+        source.table: _stored(cfg.scene, source.stored_keys),
         "camera": stored["camera"],
         "visibility": to_dict(cfg.visibility), "noise": noise_config(cfg), "buildings": to_dict(cfg.buildings),
         "windows": stored["windows"],
@@ -206,9 +257,12 @@ def normalize_config(config: dict[str, Any]) -> dict[str, Any]:
 
 
 def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
-    """The sensor-noise part of the config, as stored in ``dataset.json``."""
+    """The sensor-noise part of the config, as stored in ``dataset.json``: the agents' sensor and,
+    with ego inputs, the odometry model of the camera vehicle too (its GPS is the agents')."""
     out: dict[str, Any] = {"sensor": cfg.sensor}
     out[cfg.sensor] = to_dict(cfg.gps if cfg.sensor == "gps" else cfg.odometry)
+    if cfg.camera.ego_inputs:
+        out["gps"], out["odometry"] = to_dict(cfg.gps), to_dict(cfg.odometry)
     return out
 
 
@@ -240,26 +294,28 @@ def choose_ego(rec: RecordedTracks) -> int:
     return int(np.argmax(path))
 
 
-def _cameras_table(scene_id: str, frames: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
-                   width: int, height: int) -> dict[str, np.ndarray]:
-    """Schema columns of ``cameras.parquet``: one row per frame (F,) with R (F, 3, 3), t (F, 3)."""
-    n = len(frames)
-    out = {"scene_id": np.full(n, scene_id, dtype=object), "frame": np.asarray(frames),
-           "fx": np.full(n, K[0, 0]), "fy": np.full(n, K[1, 1]), "cx": np.full(n, K[0, 2]), "cy": np.full(n, K[1, 2]),
-           "width": np.full(n, width), "height": np.full(n, height)}
-    for k, name in enumerate(CAMERA_ROTATION):
-        out[name] = R.reshape(n, 9)[:, k]
-    for k in range(3):
-        out[f"t{k + 1}"] = t[:, k]
-    return out
+def carrier_index(rec: RecordedTracks, cam: CameraConfig, scene_id: str, seed: int) -> int:
+    """The agent index of a moving camera's carrier: ``camera.carrier`` by id where set, else the
+    source's own carrier (``rec.carrier``), else :func:`choose_ego`."""
+    if cam.carrier:
+        hit = np.flatnonzero(rec.agent_id == cam.carrier)
+        if hit.size == 0:
+            raise GenerationError(f"camera.carrier: no agent {cam.carrier!r} in scene {scene_id} (seed {seed}); "
+                                  "the SUMO source adds 'veh:carrier' where sumo.carrier_s > 0")
+        if rec.agent_type[hit[0]] != "vehicle":
+            raise GenerationError(f"camera.carrier: agent {cam.carrier!r} of scene {scene_id} is a "
+                                  f"{rec.agent_type[hit[0]]}, not a vehicle")
+        return int(hit[0])
+    return int(rec.carrier) if rec.carrier >= 0 else choose_ego(rec)
 
 
-def transformed(rec: RecordedTracks, world: WorldTransform) -> RecordedTracks:
-    """``rec`` with every position (M,), heading (M,) and junction (J, 2) in ``world``'s frame."""
-    x, y = world.xy(rec.x, rec.y)
-    jx, jy = world.xy(rec.junctions[:, 0], rec.junctions[:, 1])
-    return dataclasses.replace(rec, x=x, y=y, heading=world.heading(rec.heading),
-                               junctions=np.stack([jx, jy], axis=-1).reshape(-1, 2))
+def ego_columns(rec: RecordedTracks, own: np.ndarray, cfg: GenerationConfig, seed: int, ego: int) -> dict[str, np.ndarray]:
+    """The optional ``cameras`` columns of the carrier's own signals on its frames (the rows
+    ``own`` (M,) of ``rec``): noisy GPS (the agents' model, a stream of its own), noisy odometry
+    (speed, yaw rate) and the traffic-free plan of the task's ``t_pred`` frames made on each
+    frame (:func:`generators.annotate.ego_signals`, :mod:`generators.ego_plan`)."""
+    return ego_signals(rec, own, cfg.gps, cfg.odometry, cfg.step_s, cfg.windows.t_pred,
+                       cfg.camera.ego_plan_accel_mps2, seed, ego)
 
 
 def _planned_pole(junctions: np.ndarray, cfg: GenerationConfig, plan: ScenePlan) -> np.ndarray:
@@ -273,98 +329,52 @@ def _planned_pole(junctions: np.ndarray, cfg: GenerationConfig, plan: ScenePlan)
     return np.asarray(plan.pole, dtype=np.float64)
 
 
+def camera_view(rec: RecordedTracks, grid: np.ndarray, cfg: GenerationConfig, scene_id: str, seed: int,
+                ego: int | None, plan: ScenePlan | None) -> CameraView:
+    """The scene's camera on the rows it annotates (``rec`` in the scene's frame; ``grid`` (J, 2)
+    the junctions in the grid's own frame). Static: the plan's pole where it has one, else a
+    seeded junction corner (``default_rng(seed)``), moved by the plan's world transform. Moving:
+    on agent ``ego``, else the carrier :func:`carrier_index` picks; with ``camera.ego_inputs``
+    its own signals join the ``cameras`` columns (:func:`ego_columns`)."""
+    cam = cfg.camera
+    world = plan.world if plan is not None else None
+    if cam.mode == "static":
+        planned = plan is not None and plan.pole is not None
+        pole = _planned_pole(grid, cfg, plan) if planned else junction_pole(grid, cam, np.random.default_rng(seed))
+        return static_view(len(rec.row_agent), pole if world is None else world.pose(pole), cam, scene_id)
+    view = ego_view(rec, carrier_index(rec, cam, scene_id, seed) if ego is None else ego, cam, scene_id)
+    if not cam.ego_inputs:
+        return view
+    return dataclasses.replace(view, cameras={**view.cameras, **ego_columns(rec, view.own, cfg, seed, view.carrier)})
+
+
 def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int,
                  ego: int | None = None, plan: ScenePlan | None = None) -> dict[str, Any]:
-    """Camera, buildings, boxes, visibility and sensor noise for one recorded scene.
+    """Camera, buildings, boxes, visibility and sensor noise for one recorded scene
+    (the steps of :mod:`generators.annotate`).
 
     Returns schema columns for ``agents``, ``tracks`` and ``cameras``, and ``buildings`` (B, 5).
-    With an ego camera the carrier vehicle (``ego``, or :func:`choose_ego`) leaves the agents,
+    With an ego camera the carrier vehicle (``ego``, or :func:`carrier_index`) leaves the agents,
     and the scene is cut to the frames it is recorded in. ``plan``: the scene's pole (grid frame)
     and world transform, where the task draws them up front; every position, heading and the
     camera are then in the transformed frame (boxes do not change).
     """
-    rng = np.random.default_rng(seed)
-    cam_cfg = cfg.camera
-    world = plan.world if plan is not None else None
     grid = rec.junctions
-    if world is not None:
-        rec = transformed(rec, world)
-    a, frame = rec.row_agent, rec.row_frame
-    keep_agents = np.ones(len(rec.agent_id), bool)
-    if cam_cfg.mode == "static":
-        planned = plan is not None and plan.pole is not None
-        pole = _planned_pole(grid, cfg, plan) if planned else junction_pole(grid, cam_cfg, rng)
-        cam = pole_camera(pole if world is None else world.pose(pole), cam_cfg)
-        R, t = cam.R, cam.t
-        cameras = _cameras_table(scene_id, np.array([-1]), cam.K, cam.R[None], cam.t[None], cam.width, cam.height)
-        rows = np.arange(len(a))
-        centre = cam.center
-    else:
-        ego = choose_ego(rec) if ego is None else ego
-        own = a == ego
-        ego_frames = frame[own]
-        Re, te = ego_poses(rec.x[own], rec.y[own], rec.heading[own], cam_cfg)
-        slot = np.full(rec.n_frames, -1)
-        slot[ego_frames] = np.arange(len(ego_frames))
-        rows = np.flatnonzero(~own & (slot[frame] >= 0))
-        R, t = Re[slot[frame[rows]]], te[slot[frame[rows]]]
-        keep_agents[ego] = False
-        cameras = _cameras_table(scene_id, ego_frames, cam_cfg.K, Re, te, cam_cfg.width, cam_cfg.height)
-        centre = -np.einsum("mji,mj->mi", R, t)
-    a, frame = a[rows], frame[rows]
-    x, y, heading = rec.x[rows], rec.y[rows], rec.heading[rows]
-    corners = box_corners(x, y, heading, rec.length[a], rec.width[a], rec.height[a])
-    box, depth = project_boxes(corners, cam_cfg.K, R, t)
-    buildings = np.zeros((0, 5))
-    blocked = None
-    if cfg.buildings.enabled:
-        # Their own stream of draws: the camera and the noise do not depend on the buildings.
-        buildings = place_buildings(rec.junctions, cfg.buildings, np.random.default_rng([seed, 1]))
-        if cam_cfg.mode == "static":
-            buildings = drop_containing(buildings, centre[:2])  # the pole stands on an open corner
-        ok = np.isfinite(box).all(axis=1)
-        points = np.concatenate([corners, corners.mean(axis=1, keepdims=True)], axis=1)   # (M, 9, 3)
-        blocked = np.zeros(len(a))
-        org = centre if centre.ndim == 1 else centre[ok]
-        blocked[ok] = blocked_fraction(org, points[ok], buildings)
-    in_image, visible, occ = visibility(box, depth, frame, cam_cfg.width, cam_cfg.height, cfg.visibility, blocked)
+    if plan is not None and plan.world is not None:
+        rec = transformed(rec, plan.world)
+    view = camera_view(rec, grid, cfg, scene_id, seed, ego, plan)
+    rows, cam = view.rows, cfg.camera
+    corners, box, depth = project(rec, rows, cam.K, view.R, view.t)
+    buildings, blocked = building_occlusion(rec.junctions, corners, box, view.centre, cfg.buildings, seed,
+                                            pole=cam.mode == "static")
+    frame = rec.row_frame[rows]
+    in_image, visible, occ = visibility(box, depth, frame, cam.width, cam.height, cfg.visibility, blocked)
     tt = frame.astype(np.float64) * cfg.step_s
-    sensor = np.empty((len(a), 2))
-    nearest = np.empty((len(a), 2))
-    bounds = np.flatnonzero(np.diff(a)) + 1
-    starts = np.concatenate([[0], bounds])
-    ends = np.concatenate([bounds, [len(a)]])
-    xy = np.stack([x, y], axis=-1)
-    near = None
-    if len(buildings) and cfg.gps.multipath_near_m > 0:
-        def near(p: np.ndarray) -> np.ndarray:
-            return distance_to_buildings(p, buildings) <= cfg.gps.multipath_near_m
-    for i0, i1 in zip(starts, ends):  # one noise draw per agent (rows are sorted by agent, frame)
-        if i1 <= i0:
-            continue
-        agent_rng = np.random.default_rng([seed, int(a[i0])])
-        if cfg.sensor == "gps":
-            sensor[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], cfg.gps, agent_rng, near)
-        else:  # odometry reports at the frame rate: both resamplings are the track itself
-            sensor[i0:i1] = nearest[i0:i1] = simulate_odometry(tt[i0:i1], xy[i0:i1], cfg.odometry, agent_rng)
-    present = np.zeros(len(rec.agent_id), bool)
-    present[a] = True
-    keep_agents &= present | (cam_cfg.mode == "static")
-    ids = rec.agent_id
-    tracks = {
-        "scene_id": np.full(len(a), scene_id, dtype=object), "agent_id": ids[a], "frame": frame,
-        "t": tt, "world_x": x, "world_y": y, "heading": heading,
-        "sensor_x": sensor[:, 0], "sensor_y": sensor[:, 1],
-        "sensor_nearest_x": nearest[:, 0], "sensor_nearest_y": nearest[:, 1],
-        "box_x": box[:, 0], "box_y": box[:, 1], "box_w": box[:, 2], "box_h": box[:, 3],
-        "visible": visible, "in_image": in_image, "occlusion": occ,
-    }
-    if blocked is not None:
-        tracks["occlusion_building"] = np.where(in_image, blocked, np.nan).astype(np.float32)
-    k = keep_agents
-    agents = {"scene_id": np.full(int(k.sum()), scene_id, dtype=object), "agent_id": ids[k],
-              "type": rec.agent_type[k], "length": rec.length[k], "width": rec.width[k], "height": rec.height[k]}
-    return {"agents": agents, "tracks": tracks, "cameras": cameras, "buildings": buildings}
+    xy = np.stack([rec.x[rows], rec.y[rows]], axis=-1)
+    sensor, nearest = sensor_readings(rec.row_agent[rows], tt, xy, cfg.sensor, cfg.gps, cfg.odometry, seed, buildings)
+    return {"agents": agents_columns(rec, rows, scene_id, view.carrier, keep_absent=cam.mode == "static"),
+            "tracks": tracks_columns(rec, rows, scene_id, tt, sensor, nearest, box, in_image, visible, occ, blocked),
+            "cameras": view.cameras, "buildings": buildings}
 
 
 def scene_plan(cfg: GenerationConfig, index: int) -> ScenePlan:
@@ -380,17 +390,11 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
     plan = scene_plan(cfg, index)
     seed = plan.sim_seed
     scene_id = f"s{index:04d}"
-    ego = None
     try:
-        if cfg.highway is not None:
-            rec, ego = record_highway(cfg.highway, seed)
-        else:
-            with tempfile.TemporaryDirectory(prefix=scene_temp_prefix(scene_id)) as tmp:
-                files = build_scenario(cfg.sumo, seed, Path(tmp))
-                rec = record(files, cfg.sumo, seed)
+        rec = cfg.source.record(cfg.scene, seed, scene_id)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
-    cols = scene_tables(rec, cfg, scene_id, seed, ego, plan)
+    cols = scene_tables(rec, cfg, scene_id, seed, plan=plan)
     tables = {k: table_from_columns(k, cols[k]) for k in ("agents", "tracks", "cameras")}
     return tables, cols["buildings"].tolist(), rec.sumo_version
 
@@ -611,6 +615,44 @@ def check_test_windows(meta: DatasetMeta, work: Path, spec: WindowSpec, seed: in
     check_task_windows(Dataset(meta, **tables(test)), spec, seed)
 
 
+def plan_task(cfg: GenerationConfig, test_seed: int | None = None) -> tuple[GenerationConfig, dict[str, list[str]]]:
+    """The task's scene ids ``sNNNN`` split into train/val/test (:func:`split_scenes`), and ``cfg``
+    with every scene's plan drawn (:func:`generators.scene_plan.plan_scenes`; ``test_seed``: a
+    held-out seed that redraws the test scenes), as :func:`generate` runs them."""
+    scene_ids = [f"s{i:04d}" for i in range(cfg.task.n_scenes)]
+    splits = split_scenes(scene_ids, cfg.task.split_fractions)
+    plans = plan_scenes(cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed)
+    return dataclasses.replace(cfg, scenes=plans), splits
+
+
+def dataset_meta(cfg: GenerationConfig, full: dict[str, Any], splits: dict[str, list[str]],
+                 summaries: dict[str, dict[str, Any]], held_out: bool = False) -> DatasetMeta:
+    """The ``dataset.json`` of a planned task ``cfg`` (:func:`plan_task`) whose stored config is
+    ``full`` (:func:`normalized_config`), from its scenes' summaries (scene id -> ``buildings``
+    (B, 5) and simulator ``version``, in scene order; the first scene's version is the dataset's).
+    ``held_out``: its test scenes come from a held-out seed (recorded, never the seed)."""
+    extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
+    if cfg.buildings.enabled:
+        extra["buildings"] = {sid: sm["buildings"] for sid, sm in summaries.items()}
+    separation = camera_separation(cfg)
+    if separation is not None:
+        extra["camera_separation"] = separation
+    if held_out:
+        extra["held_out_test"] = True
+    return DatasetMeta(
+        name=cfg.task.name,
+        source=cfg.task.source,
+        source_version=next(iter(summaries.values()))["version"],
+        hz=1.0 / cfg.step_s,
+        splits=splits,
+        config=full,
+        noise=noise_config(cfg),
+        camera_mode=cfg.camera.mode,
+        created_with=f"oostraj-bench {__version__}",
+        extra=extra,
+    )
+
+
 def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, workers: int, progress: bool,
                      overwrite: bool, backend: str, test_seed: int | None = None) -> str:
     """:func:`generate` once ``out`` is locked."""
@@ -621,10 +663,8 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
     full = normalized_config(cfg, config)
     n = cfg.task.n_scenes
+    cfg, splits = plan_task(cfg, test_seed)
     scene_ids = [f"s{i:04d}" for i in range(n)]
-    splits = split_scenes(scene_ids, cfg.task.split_fractions)
-    cfg = dataclasses.replace(cfg, scenes=plan_scenes(
-        cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed))
     work = _open_work(out, _work_stamp(full, cfg), overwrite)
     todo = [i for i, sid in enumerate(scene_ids) if not scene_finished(work, sid)]
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
@@ -634,27 +674,8 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
             BACKENDS[backend](cfg, todo, work, workers, bar)
     finally:
         bar.close()
-    summaries = [json.loads((work / f"{sid}.json").read_text()) for sid in scene_ids]
-    extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
-    if cfg.buildings.enabled:
-        extra["buildings"] = {sid: sm["buildings"] for sid, sm in zip(scene_ids, summaries)}
-    separation = camera_separation(cfg)
-    if separation is not None:
-        extra["camera_separation"] = separation
-    if test_seed is not None:
-        extra["held_out_test"] = True
-    meta = DatasetMeta(
-        name=cfg.task.name,
-        source=cfg.task.source,
-        source_version=summaries[0]["version"],
-        hz=1.0 / cfg.step_s,
-        splits=splits,
-        config=full,
-        noise=noise_config(cfg),
-        camera_mode=cfg.camera.mode,
-        created_with=f"oostraj-bench {__version__}",
-        extra=extra,
-    )
+    summaries = {sid: json.loads((work / f"{sid}.json").read_text()) for sid in scene_ids}
+    meta = dataset_meta(cfg, full, splits, summaries, held_out=test_seed is not None)
 
     def parts(kind: str):
         return (pq.read_table(_part(work, sid, kind)) for sid in scene_ids)

@@ -10,7 +10,14 @@ The scene is a real SUMO simulation driven through ``libsumo``:
 * :func:`record` simulates a warm-up period (so the network is populated) and then records
   every step (one frame per ``step_s``) of every pedestrian and vehicle on the network, using
   one subscription query per domain and step.
+* :func:`record_scene` does both for one scene of a task, in a temporary directory.
 * :func:`step_bare` is the timing baseline: the same start and number of steps, no recording.
+
+With ``carrier_s > 0`` a dedicated camera carrier (vehicle ``carrier``, agent ``veh:carrier``) is
+inserted through libsumo before the end of the warm-up, on a seeded random walk over the grid's
+inner streets (no U-turns, never onto the short fringe streets) that is long enough to keep it on
+the network for the whole recording; :func:`record` names it in ``RecordedTracks.carrier`` with its
+desired speed per frame and the centreline of the rest of its route.
 
 Units: metres, seconds, radians. World frame: x east, y north, heading 0 along +x and
 counter-clockwise, wrapped to (-pi, pi]. Positions are footprint centres on the ground (SUMO
@@ -26,23 +33,30 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from oostraj_bench.config import require
 from oostraj_bench.errors import ConfigError, GenerationError
+
+from generators.recorded import RecordedTracks
+from generators.workers import scene_temp_prefix
 
 __all__ = [
     "SumoGridConfig",
     "ScenarioFiles",
     "RecordedTracks",
+    "CARRIER_ID",
     "build_scenario",
     "junction_positions",
     "net_bounds",
     "record",
+    "record_scene",
     "step_bare",
 ]
 
@@ -52,6 +66,26 @@ _TOOL_TIMEOUT_S = 600.0
 # The shortest step (= frame period) accepted: 100 Hz. Shorter ones only multiply the bytes
 # (``step_s = 0.002`` wrote 159 MB for one scene) without adding motion to the tracks.
 MIN_STEP_S = 0.01
+
+# The dedicated camera carrier (``carrier_s > 0``): its SUMO id (also the id of its vehicle type;
+# its routes are ``carrier#<attempt>``), the seconds it departs before the end of the warm-up (at
+# most the warm-up), its fixed speed factor (desired speed = lane limit x factor), the route length
+# (m) it gets beyond what it can drive in ``lead + carrier_s`` seconds (the path ahead of the last
+# frame is at least about this long), and the seconds after which a carrier still waiting to get
+# onto the network is withdrawn and scheduled again on another route.
+CARRIER_ID = "carrier"
+_CARRIER_LEAD_S = 10.0
+_CARRIER_SPEED_FACTOR = 1.0
+_CARRIER_MARGIN_M = 200.0
+_CARRIER_RETRY_S = 1.0
+# Seed-sequence tag of the carrier's own random generator: np.random.default_rng([seed, 7]).
+_CARRIER_STREAM = 7
+# Longest dedicated carrier drive accepted (s).
+MAX_CARRIER_S = 3600.0
+#: Routes tried for the dedicated carrier before a scene is refused (``carrier_max_stopped``).
+MAX_CARRIER_ROUTES = 8
+#: Speed (m/s) below which the carrier counts as stopped.
+STOPPED_MPS = 0.5
 
 # ---------------------------------------------------------------------------------------------
 # Configuration
@@ -70,78 +104,32 @@ def _is_real(v: Any) -> bool:
     )
 
 
-def _check_step(step: Any, fail: Any) -> None:
-    """``step_s`` must be in [MIN_STEP_S, 1] s and a whole number of milliseconds: SUMO counts time
-    in 1 ms steps, so another step would run at a rounded length while its frames are labelled
-    with the unrounded one."""
-    if not _is_real(step) or not (MIN_STEP_S <= float(step) <= 1.0):
-        fail("step_s", f"a step in [{MIN_STEP_S:g}, 1] seconds (at most {1 / MIN_STEP_S:g} frames per second)")
+def _in(v: Any, lo: float, hi: float, lo_open: bool = False) -> bool:
+    """Whether ``v`` is a finite real number in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+    return _is_real(v) and (float(v) > lo if lo_open else float(v) >= lo) and float(v) <= hi
+
+
+def _whole_ms(step: float) -> bool:
+    """Whether ``step`` (s) is a whole number of milliseconds: SUMO counts time in 1 ms steps, so
+    another step would run at a rounded length while its frames are labelled with the unrounded one."""
     ms = float(step) * 1000.0
-    if abs(ms - round(ms)) > 1e-9 * ms:
-        fail("step_s", "a whole number of milliseconds, such as 0.1 or 0.025 (SUMO counts time in 1 ms)")
+    return abs(ms - round(ms)) <= 1e-9 * ms
 
 
-def _check_fields(values: Mapping[str, Any], where: str) -> dict[str, Any]:
-    """Validate the raw field values of a :class:`SumoGridConfig`; return them normalised.
-
-    Raises :class:`ConfigError` with a one-line message ``"<where>.<field>: expected ..., got
-    <value>"`` for the first invalid field.
-    """
-
-    def fail(name: str, expected: str) -> None:
-        raise ConfigError(f"{where}.{name}: expected {expected}, got {values[name]!r}")
-
-    out: dict[str, Any] = {}
-
-    def int_field(name: str, lo: int, hi: int) -> None:
-        v = values[name]
-        if not _is_int(v) or not (lo <= int(v) <= hi):
-            fail(name, f"an integer in [{lo}, {hi}]")
-        out[name] = int(v)
-
-    def real_field(name: str, lo: float, hi: float, lo_open: bool, unit: str) -> None:
-        v = values[name]
-        ok = _is_real(v)
-        if ok:
-            f = float(v)
-            ok = (f > lo if lo_open else f >= lo) and f <= hi
-        if not ok:
-            bracket = "(" if lo_open else "["
-            fail(name, f"a number in {bracket}{lo:g}, {hi:g}] {unit}")
-        out[name] = float(v)
-
-    v = values["grid_number"]
-    if not _is_int(v) or int(v) < 2:
-        fail("grid_number", "an integer >= 2")
-    if int(v) > 30:
-        fail("grid_number", "an integer <= 30")
-    out["grid_number"] = int(v)
-    real_field("grid_length", 30.0, 10000.0, False, "metres")
-    int_field("lanes", 1, 4)
-    real_field("duration_s", 0.0, 86400.0, True, "seconds")
-    real_field("warmup_s", 0.0, 86400.0, False, "seconds")
-    _check_step(values["step_s"], fail)
-    out["step_s"] = float(values["step_s"])
-    real_field("pedestrian_period_s", 0.0, 3600.0, True, "seconds")
-    real_field("vehicle_period_s", 0.0, 3600.0, True, "seconds")
-
-    step = out["step_s"]
-    for name in ("duration_s", "warmup_s"):
-        ratio = out[name] / step
-        if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
-            fail(name, f"a multiple of step_s={step:g} seconds")
-    if round(out["duration_s"] / step) < 1:
-        fail("duration_s", "at least one step_s")
-    return out
+def _multiple_of(value: float, step: float) -> bool:
+    """Whether ``value`` (s) is a whole number of ``step`` (s), to a relative 1e-6."""
+    ratio = value / step
+    return abs(ratio - round(ratio)) <= 1e-6 * max(1.0, ratio)
 
 
 @dataclass(frozen=True)
 class SumoGridConfig:
-    """Parameters of a SUMO grid scene.
+    """Parameters of a SUMO grid scene (the ``[sumo]`` table:
+    ``oostraj_bench.config.from_dict(SumoGridConfig, table, "sumo")``).
 
     Attributes:
-        grid_number: junctions per side of the square grid (>= 2).
-        grid_length: metres between neighbouring junctions (>= 30).
+        grid_number: junctions per side of the square grid (2..30).
+        grid_length: metres between neighbouring junctions (30..10000).
         lanes: vehicle lanes per direction on every street (1..4), plus one sidewalk per side.
         duration_s: recorded simulated time in seconds (a multiple of ``step_s``).
         warmup_s: seconds simulated before recording starts, so the network is populated
@@ -152,6 +140,19 @@ class SumoGridConfig:
             pedestrian departures (smaller = more pedestrians).
         vehicle_period_s: ``randomTrips.py -p`` for vehicles: mean seconds between two vehicle
             departures.
+        carrier_s: seconds of driving the dedicated camera carrier's route is sized for (0: no
+            dedicated carrier; else at least ``duration_s``, at most 3600). It departs up to 10 s
+            before the end of the warm-up and its route also has 200 m to spare, so it is on the
+            network for the whole recording with at least ``(carrier_s - duration_s) x lane
+            speed + 200`` metres of route left after it.
+        traffic_lights: whether ``netgenerate`` guesses traffic lights at the grid junctions
+            (False: priority junctions, no signals).
+        carrier_max_stopped: the largest fraction of the recorded frames the dedicated carrier
+            may spend stopped (speed < 0.5 m/s, queued or yielding); a scene whose carrier stops
+            longer is simulated again with the carrier on another seeded route, at most
+            :data:`MAX_CARRIER_ROUTES` routes, then refused (1: any route is kept).
+
+    Every check raises a one-line ConfigError naming ``sumo.<key>`` (:func:`require`).
     """
 
     grid_number: int = 3
@@ -162,28 +163,43 @@ class SumoGridConfig:
     step_s: float = 0.1
     pedestrian_period_s: float = 2.0
     vehicle_period_s: float = 2.0
+    carrier_s: float = 0.0
+    traffic_lights: bool = True
+    carrier_max_stopped: float = 1.0
 
     def __post_init__(self) -> None:
-        raw = {f.name: getattr(self, f.name) for f in fields(self)}
-        for name, value in _check_fields(raw, "sumo").items():
-            object.__setattr__(self, name, value)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any], where: str = "sumo") -> "SumoGridConfig":
-        """Build a config from a mapping (e.g. a TOML table); missing keys take the defaults.
-
-        Raises :class:`ConfigError` naming ``<where>.<key>`` for an unknown key or a bad value.
-        """
-        if not isinstance(d, Mapping):
-            raise ConfigError(f"{where}: expected a table of settings, got {type(d).__name__}")
-        known = [f.name for f in fields(cls)]
-        for key in d:
-            if key not in known:
-                raise ConfigError(
-                    f"{where}.{key}: unknown key; expected one of {', '.join(known)}"
-                )
-        values = {f.name: d.get(f.name, f.default) for f in fields(cls)}
-        return cls(**_check_fields(values, where))
+        w = "sumo"
+        require(_is_int(self.grid_number) and self.grid_number >= 2, f"{w}.grid_number", "an integer >= 2",
+                self.grid_number)
+        require(self.grid_number <= 30, f"{w}.grid_number", "an integer <= 30", self.grid_number)
+        require(_in(self.grid_length, 30.0, 10000.0), f"{w}.grid_length", "a number in [30, 10000] metres",
+                self.grid_length)
+        require(_is_int(self.lanes) and 1 <= self.lanes <= 4, f"{w}.lanes", "an integer in [1, 4]", self.lanes)
+        require(_in(self.duration_s, 0.0, 86400.0, lo_open=True), f"{w}.duration_s",
+                "a number in (0, 86400] seconds", self.duration_s)
+        require(_in(self.warmup_s, 0.0, 86400.0), f"{w}.warmup_s", "a number in [0, 86400] seconds", self.warmup_s)
+        require(_in(self.step_s, MIN_STEP_S, 1.0), f"{w}.step_s",
+                f"a step in [{MIN_STEP_S:g}, 1] seconds (at most {1 / MIN_STEP_S:g} frames per second)", self.step_s)
+        require(_whole_ms(self.step_s), f"{w}.step_s",
+                "a whole number of milliseconds, such as 0.1 or 0.025 (SUMO counts time in 1 ms)", self.step_s)
+        for name in ("pedestrian_period_s", "vehicle_period_s"):
+            v = getattr(self, name)
+            require(_in(v, 0.0, 3600.0, lo_open=True), f"{w}.{name}", "a number in (0, 3600] seconds", v)
+        for name in ("duration_s", "warmup_s"):
+            v = getattr(self, name)
+            require(_multiple_of(float(v), float(self.step_s)), f"{w}.{name}",
+                    f"a multiple of step_s={self.step_s:g} seconds", v)
+        require(round(self.duration_s / self.step_s) >= 1, f"{w}.duration_s", "at least one step_s", self.duration_s)
+        require(_in(self.carrier_s, 0.0, MAX_CARRIER_S), f"{w}.carrier_s",
+                f"a number in [0, {MAX_CARRIER_S:g}] seconds (0: no dedicated carrier)", self.carrier_s)
+        require(not 0.0 < self.carrier_s < self.duration_s, f"{w}.carrier_s",
+                f"0 (no dedicated carrier) or at least duration_s={self.duration_s:g} seconds", self.carrier_s)
+        require(isinstance(self.traffic_lights, (bool, np.bool_)), f"{w}.traffic_lights", "true or false",
+                self.traffic_lights)
+        require(_in(self.carrier_max_stopped, 0.0, 1.0, lo_open=True), f"{w}.carrier_max_stopped",
+                "a fraction in (0, 1] (1: any carrier route is kept)", self.carrier_max_stopped)
+        require(self.carrier_max_stopped == 1.0 or self.carrier_s > 0, f"{w}.carrier_max_stopped",
+                "1 unless sumo.carrier_s > 0 (there is no dedicated carrier to redraw)", self.carrier_max_stopped)
 
     @property
     def n_frames(self) -> int:
@@ -269,12 +285,13 @@ def _run_tool(tool: str, args: list[str], seed: int, cwd: Path, home: Path) -> N
 def build_scenario(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFiles:
     """Generate the network and random demand of one scene into ``workdir``.
 
-    Runs ``netgenerate`` (grid with attached outer streets, sidewalks, crossings and traffic
-    lights guessed) and ``randomTrips.py`` for pedestrian walks (``--pedestrians``, validated
-    by SUMO's router) and for vehicle trips routed by ``duarouter`` (``-r``). Regular departures
-    cover ``[0, warmup_s + duration_s)``; an extra warm-up "fill" stream per agent type
-    (departing anywhere in the network during the warm-up) brings the population close to its
-    steady state by the time recording starts. Deterministic in ``seed``.
+    Runs ``netgenerate`` (grid with attached outer streets, sidewalks, crossings and, with
+    ``cfg.traffic_lights``, traffic lights guessed) and ``randomTrips.py`` for pedestrian walks
+    (``--pedestrians``, validated by SUMO's router) and for vehicle trips routed by
+    ``duarouter`` (``-r``). Regular departures cover ``[0, warmup_s + duration_s)``; an extra
+    warm-up "fill" stream per agent type (departing anywhere in the network during the warm-up)
+    brings the population close to its steady state by the time recording starts.
+    Deterministic in ``seed``.
 
     Args:
         cfg: scene configuration.
@@ -297,6 +314,9 @@ def build_scenario(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFil
     random_trips = home / "tools" / "randomTrips.py"
     net = workdir / "grid.net.xml"
     seed_s = str(int(seed))
+    # 4 arms x 1 lane x 13.89 m/s = 55.6 m/s of incoming lane speed; the default threshold
+    # (69.4 m/s) would leave single-lane grids without traffic lights.
+    tls = ["--tls.guess", "--tls.guess.threshold", "40"] if cfg.traffic_lights else []
 
     _run_tool(
         "netgenerate",
@@ -309,10 +329,7 @@ def build_scenario(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFil
             "--default.lanenumber", str(cfg.lanes),
             "--sidewalks.guess",
             "--crossings.guess",
-            "--tls.guess",
-            # 4 arms x 1 lane x 13.89 m/s = 55.6 m/s of incoming lane speed; the default
-            # threshold (69.4 m/s) would leave single-lane grids without traffic lights.
-            "--tls.guess.threshold", "40",
+            *tls,
             "--seed", seed_s,
             "--no-warnings",
             "--output-file", str(net),
@@ -409,8 +426,8 @@ def _random_trips(
 def junction_positions(net: Path) -> np.ndarray:
     """World x/y of the traffic-light-controlled junctions of a SUMO network.
 
-    Falls back to all junctions that are neither internal nor dead ends when the network has no
-    traffic lights.
+    Falls back to all junctions that are neither internal, nor dead ends, nor fringe nodes (the
+    far ends of the attached outer streets) when the network has no traffic lights.
 
     Args:
         net: a ``.net.xml`` file.
@@ -431,7 +448,11 @@ def junction_positions(net: Path) -> np.ndarray:
         xy = (float(j.get("x", "nan")), float(j.get("y", "nan")))
         if jtype.startswith("traffic_light"):
             tls.append(xy)
-        elif jtype != "dead_end" and len((j.get("incLanes") or "").split()) > 0:
+        elif (
+            jtype != "dead_end"
+            and j.get("fringe") != "outer"
+            and len((j.get("incLanes") or "").split()) > 0
+        ):
             other.append(xy)
     chosen = tls if tls else other
     arr = np.asarray(sorted(chosen), dtype=np.float64).reshape(-1, 2)
@@ -458,45 +479,6 @@ def net_bounds(net: Path) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Simulation
 # ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class RecordedTracks:
-    """All agents of one recorded scene, one row per (agent, frame) present.
-
-    Attributes:
-        agent_id: (A,) str, unique, ``"ped:<sumo id>"`` or ``"veh:<sumo id>"``.
-        agent_type: (A,) str, ``"pedestrian"`` or ``"vehicle"``.
-        length: (A,) float64 metres (SUMO's length of the vehicle or person).
-        width: (A,) float64 metres.
-        height: (A,) float64 metres.
-        row_agent: (M,) int32 index into the agent arrays.
-        row_frame: (M,) int32 frame index in [0, n_frames); frame 0 is the first step after the
-            warm-up, frame k is at simulated time ``warmup_s + (k + 1) * step_s``.
-        x: (M,) float64 metres east, centre of the footprint on the ground.
-        y: (M,) float64 metres north.
-        heading: (M,) float64 radians, 0 along +x, counter-clockwise, in (-pi, pi].
-        n_frames: number of recorded frames, ``round(duration_s / step_s)``.
-        sumo_version: SUMO version string, e.g. ``"1.28.0"``.
-        junctions: (J, 2) float64 metres, from :func:`junction_positions`.
-
-    Rows are sorted by (agent index, frame); agent indices follow the order of first
-    appearance, ties broken by ``agent_id``.
-    """
-
-    agent_id: np.ndarray
-    agent_type: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    height: np.ndarray
-    row_agent: np.ndarray
-    row_frame: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    heading: np.ndarray
-    n_frames: int
-    sumo_version: str
-    junctions: np.ndarray
 
 
 def _sumo_args(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> list[str]:
@@ -560,6 +542,241 @@ def _simulation(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> Iterato
             pass
 
 
+# ---------------------------------------------------------------------------------------------
+# The dedicated camera carrier
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Streets:
+    """The inner streets of a grid network: edges whose two ends are grid junctions.
+
+    Fringe nodes (the far ends of the short attached outer streets) have one neighbouring
+    junction; grid junctions have at least two.
+
+    Attributes:
+        edges: ids of the inner streets, sorted.
+        lanes: per street, its vehicle lanes (ids), rightmost first.
+        length: per street, the length of its vehicle lanes (m).
+        speed: per street, the speed limit of its vehicle lanes (m/s).
+        successors: per street, the inner streets a vehicle can turn into at its end, U-turns
+            left out, sorted.
+    """
+
+    edges: tuple[str, ...]
+    lanes: Mapping[str, tuple[str, ...]]
+    length: Mapping[str, float]
+    speed: Mapping[str, float]
+    successors: Mapping[str, tuple[str, ...]]
+
+
+def _inner_streets(traci: Any) -> _Streets:
+    """The inner streets of the running simulation's network (a few hundred cheap calls)."""
+    normal = sorted(e for e in traci.edge.getIDList() if not e.startswith(":"))
+    ends = {e: (traci.edge.getFromJunction(e), traci.edge.getToJunction(e)) for e in normal}
+    neighbours: dict[str, set[str]] = {}
+    for a, b in ends.values():
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    grid = {j for j, n in neighbours.items() if len(n) >= 2}
+    lanes: dict[str, tuple[str, ...]] = {}
+    for e in normal:
+        if ends[e][0] in grid and ends[e][1] in grid:
+            ids = [f"{e}_{k}" for k in range(traci.edge.getLaneNumber(e))]
+            own = tuple(ln for ln in ids if "passenger" in traci.lane.getAllowed(ln))
+            if own:
+                lanes[e] = own
+    successors: dict[str, tuple[str, ...]] = {}
+    for e, own in lanes.items():
+        reached = {
+            traci.lane.getEdgeID(link[0])
+            for ln in own
+            for link in traci.lane.getLinks(ln)
+            if link[6] != "t"
+        }
+        successors[e] = tuple(
+            sorted(n for n in reached if n in lanes and ends[n][1] != ends[e][0])
+        )
+    return _Streets(
+        edges=tuple(sorted(lanes)),
+        lanes=lanes,
+        length={e: float(traci.lane.getLength(own[0])) for e, own in lanes.items()},
+        speed={e: float(traci.lane.getMaxSpeed(own[0])) for e, own in lanes.items()},
+        successors=successors,
+    )
+
+
+def _carrier_route(
+    streets: _Streets, rng: np.random.Generator, length_m: float, seed: int
+) -> list[str]:
+    """A random walk over the inner streets, ``length_m`` metres long after its first street.
+
+    Each next street is drawn uniformly among the current one's successors (no U-turns).
+
+    Raises:
+        GenerationError: the network has no inner street, or the walk reaches a street with no
+            successor (the message names ``sumo.carrier_s`` and the seed).
+    """
+    if not streets.edges:
+        raise GenerationError(
+            f"sumo.carrier_s: the network has no inner street for the carrier (seed {seed})"
+        )
+    edge = streets.edges[int(rng.integers(len(streets.edges)))]
+    route = [edge]
+    total = 0.0
+    while total < length_m:
+        options = streets.successors[edge]
+        if not options:
+            raise GenerationError(
+                f"sumo.carrier_s: the carrier's route cannot go on after street {edge} "
+                f"(seed {seed})"
+            )
+        edge = options[int(rng.integers(len(options)))]
+        route.append(edge)
+        total += streets.length[edge]
+    return route
+
+
+def _add_carrier(traci: Any, route: list[str], attempt: int, seed: int) -> None:
+    """Schedule the dedicated carrier to depart now on ``route`` (street ids); a later
+    ``attempt`` first withdraws the one scheduled before (still waiting to get on).
+
+    Its vehicle type (made on the first attempt) is SUMO's default car with a fixed speed factor;
+    it departs at a free random point of its first street (SUMO's seeded ``random_free``), on the
+    best lane, as fast as is safe. ``attempt`` numbers the route id (``carrier#<attempt>``).
+
+    Raises:
+        GenerationError: SUMO refuses the vehicle (the message names ``sumo.carrier_s`` and the
+            seed).
+    """
+    try:
+        if attempt > 0:
+            traci.vehicle.remove(CARRIER_ID)
+        else:
+            traci.vehicletype.copy("DEFAULT_VEHTYPE", CARRIER_ID)
+            traci.vehicletype.setSpeedFactor(CARRIER_ID, _CARRIER_SPEED_FACTOR)
+            traci.vehicletype.setSpeedDeviation(CARRIER_ID, 0.0)
+        route_id = f"{CARRIER_ID}#{attempt}"
+        traci.route.add(route_id, route)
+        traci.vehicle.add(
+            CARRIER_ID,
+            route_id,
+            typeID=CARRIER_ID,
+            depart="now",
+            departLane="best",
+            departPos="random_free",
+            departSpeed="max",
+        )
+    except Exception as exc:  # noqa: BLE001 - libsumo raises several exception types
+        raise GenerationError(
+            f"sumo.carrier_s: SUMO refused the carrier (seed {seed}): {_one_line(exc)}"
+        ) from None
+
+
+def _warm_up(traci: Any, cfg: SumoGridConfig, seed: int, route: int = 0) -> _Streets | None:
+    """Simulate the ``warmup_steps`` steps before the first frame.
+
+    With ``cfg.carrier_s > 0`` the dedicated carrier is scheduled ``min(warmup_s, 10 s)`` before
+    the end of the warm-up on a seeded random walk (:func:`_carrier_route`, sized for that lead
+    plus ``carrier_s`` seconds at the fastest lane speed, plus 200 m); while it has not got onto
+    the network (its first street's insertion queue can be stuck behind a blocked car), it is
+    withdrawn every second and scheduled again on a new walk. Seeded by
+    ``np.random.default_rng([seed, 7])``.
+
+    Returns:
+        The inner streets (None without a dedicated carrier).
+
+    Raises:
+        GenerationError: no route can be built or SUMO refuses the carrier (the message names
+            ``sumo.carrier_s`` and the seed).
+    """
+    step = traci.simulationStep
+    if cfg.carrier_s <= 0:
+        for _ in range(cfg.warmup_steps):
+            step()
+        return None
+    try:
+        streets = _inner_streets(traci)
+    except Exception as exc:  # noqa: BLE001
+        raise GenerationError(
+            f"sumo.carrier_s: cannot read the network's streets (seed {seed}): {_one_line(exc)}"
+        ) from None
+    rng = np.random.default_rng([int(seed), _CARRIER_STREAM] + ([int(route)] if route else []))
+    lead = min(cfg.warmup_steps, int(round(_CARRIER_LEAD_S / cfg.step_s)))
+    retry = max(1, int(round(_CARRIER_RETRY_S / cfg.step_s)))
+    top = max(streets.speed.values(), default=0.0) * _CARRIER_SPEED_FACTOR
+    length = top * (lead * cfg.step_s + cfg.carrier_s) + _CARRIER_MARGIN_M
+    for _ in range(cfg.warmup_steps - lead):
+        step()
+    attempt = 0
+    _add_carrier(traci, _carrier_route(streets, rng, length, seed), attempt, seed)
+    for k in range(1, lead + 1):
+        step()
+        if k % retry == 0 and k < lead and CARRIER_ID not in traci.vehicle.getIDList():
+            attempt += 1
+            _add_carrier(traci, _carrier_route(streets, rng, length, seed), attempt, seed)
+    return streets
+
+
+def _after(shape: np.ndarray, s: float) -> np.ndarray:
+    """The part of a polyline ``shape`` (K, 2) beyond arc length ``s`` (m): (K', 2), first the
+    point at ``s`` (clipped to the polyline), then the vertices after it."""
+    seg = np.hypot(*np.diff(shape, axis=0).T)
+    if len(seg) == 0:
+        return shape
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = min(max(s, 0.0), float(cum[-1]))
+    k = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+    t = (s - cum[k]) / seg[k] if seg[k] > 0 else 0.0
+    point = shape[k] + t * (shape[k + 1] - shape[k])
+    return np.vstack([point, shape[k + 1:]])
+
+
+def _link_to(traci: Any, lanes: tuple[str, ...], edge: str) -> tuple[list[str], str] | None:
+    """From the first of ``lanes`` (ids) with a link onto ``edge``: the internal lanes across the
+    junction and the lane of ``edge`` reached; None where none of them has such a link."""
+    for lane in lanes:
+        for link in traci.lane.getLinks(lane):
+            if traci.lane.getEdgeID(link[0]) != edge:
+                continue
+            target, via, internal = link[0], link[4], []
+            while via and len(internal) < 8:
+                internal.append(via)
+                nxt = [lk[4] for lk in traci.lane.getLinks(via) if lk[0] == target]
+                via = nxt[0] if nxt else ""
+            return internal, target
+    return None
+
+
+def _carrier_path_ahead(traci: Any, streets: _Streets) -> np.ndarray:
+    """Centreline of the rest of the carrier's route, from its front bumper on: (P, 2) m.
+
+    The rest of its current lane, then for each remaining street of its route the internal
+    lanes across the junction and the street's lane. Empty (0, 2) where it is not on the network.
+    """
+    if CARRIER_ID not in traci.vehicle.getIDList():
+        return np.zeros((0, 2), dtype=np.float64)
+    lane = traci.vehicle.getLaneID(CARRIER_ID)
+    route = traci.vehicle.getRoute(CARRIER_ID)
+    index = traci.vehicle.getRouteIndex(CARRIER_ID)
+    shape = np.asarray(traci.lane.getShape(lane), dtype=np.float64).reshape(-1, 2)
+    geo = float(np.hypot(*np.diff(shape, axis=0).T).sum())
+    scale = geo / max(float(traci.lane.getLength(lane)), 1e-9)
+    pieces = [_after(shape, float(traci.vehicle.getLanePosition(CARRIER_ID)) * scale)]
+    here: tuple[str, ...] = (lane,)
+    if not lane.startswith(":"):
+        here += tuple(ln for ln in streets.lanes.get(route[index], ()) if ln != lane)
+    for edge in route[index + 1:]:
+        link = _link_to(traci, here, edge)
+        internal, target = link if link else ([], streets.lanes[edge][0])
+        for ln in (*internal, target):
+            pieces.append(np.asarray(traci.lane.getShape(ln), dtype=np.float64).reshape(-1, 2))
+        here = (target, *(ln for ln in streets.lanes[edge] if ln != target))
+    path = np.vstack(pieces)
+    keep = np.concatenate([[True], np.hypot(*np.diff(path, axis=0).T) > 1e-6])
+    return np.ascontiguousarray(path[keep])
+
+
 def step_bare(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> int:
     """Timing baseline: start SUMO as :func:`record` does and step it without recording.
 
@@ -575,39 +792,50 @@ def step_bare(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> int:
         GenerationError: SUMO failed (the message names the seed).
     """
     _check_seed(seed)
-    n_steps = cfg.warmup_steps + cfg.n_frames
     taken = 0
     with _simulation(files, cfg, seed) as libsumo:
+        _warm_up(libsumo, cfg, seed)
+        taken += cfg.warmup_steps
         step = libsumo.simulationStep
-        for _ in range(n_steps):
+        for _ in range(cfg.n_frames):
             step()
             taken += 1
     return taken
 
 
-def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTracks:
+def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int, route: int = 0) -> RecordedTracks:
     """Simulate the scene and record every pedestrian and vehicle at every frame.
 
     Simulates ``warmup_steps`` steps unobserved, then ``n_frames`` steps, reading positions and
-    angles through libsumo subscriptions (one query per domain and step).
+    angles through libsumo subscriptions (one query per domain and step). With
+    ``cfg.carrier_s > 0`` the dedicated carrier (:func:`_warm_up`) is recorded like every
+    vehicle, its subscription also reads its allowed speed, and the returned tracks name it
+    (``carrier``, ``carrier_desired_speed``, ``carrier_path_ahead``).
 
     Args:
         files: scenario from :func:`build_scenario`.
         cfg: the configuration the scenario was built with.
         seed: SUMO's random seed.
+        route: which of the dedicated carrier's seeded routes (0: the first; the stream of route
+            ``k`` > 0 is ``np.random.default_rng([seed, 7, k])``).
 
     Returns:
         The recorded tracks (see :class:`RecordedTracks`).
 
     Raises:
-        GenerationError: SUMO failed (the message names the seed).
+        GenerationError: SUMO failed (the message names the seed), or the dedicated carrier
+            could not be inserted before the first frame (the message names ``sumo.carrier_s``).
     """
     from libsumo import constants as tc
 
     pos_key = tc.VAR_POSITION
     ang_key = tc.VAR_ANGLE
     sub_vars = [pos_key, ang_key]
+    speed_key = tc.VAR_ALLOWED_SPEED
     n_frames = cfg.n_frames
+    with_carrier = cfg.carrier_s > 0
+    desired = np.full(n_frames, np.nan) if with_carrier else None
+    path_ahead = None
     _check_seed(seed)
     try:
         junctions = junction_positions(files.net)
@@ -627,26 +855,38 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
 
     with _simulation(files, cfg, seed) as libsumo:
         version = _sumo_version(libsumo)
+        streets = _warm_up(libsumo, cfg, seed, route)
         step = libsumo.simulationStep
-        for _ in range(cfg.warmup_steps):
-            step()
 
         domains = (
             (0, "veh:", "vehicle", libsumo.vehicle, libsumo.simulation.getDepartedIDList),
             (1, "ped:", "pedestrian", libsumo.person,
              libsumo.simulation.getDepartedPersonIDList),
         )
+        # The carrier's subscription also reads its allowed speed.
+        own_vars = [*sub_vars, speed_key]
+        carrier_key = "veh:" + CARRIER_ID if with_carrier else None
+
         # Everything already on the network when recording starts.
-        for _, _, _, dom, _ in domains:
+        for _, prefix, _, dom, _ in domains:
             for sid in dom.getIDList():
-                dom.subscribe(sid, sub_vars)
+                dom.subscribe(sid, own_vars if prefix + sid == carrier_key else sub_vars)
 
         for frame in range(n_frames):
             step()
             for code, prefix, kind, dom, departed in domains:
                 for sid in departed():
-                    dom.subscribe(sid, sub_vars)
+                    dom.subscribe(sid, own_vars if prefix + sid == carrier_key else sub_vars)
                 results = dom.getAllSubscriptionResults()
+                if with_carrier and code == 0:
+                    own = results.get(CARRIER_ID)
+                    if own is not None:
+                        desired[frame] = own[speed_key]
+                    elif frame == 0:
+                        raise GenerationError(
+                            f"sumo.carrier_s: the carrier was not on the network when "
+                            f"recording started (seed {seed})"
+                        )
                 if not results:
                     continue
                 idx = index[code]
@@ -668,6 +908,8 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
                 vals = results.values()
                 r_pos.extend([v[pos_key] for v in vals])
                 r_angle.extend([v[ang_key] for v in vals])
+        if with_carrier:
+            path_ahead = _carrier_path_ahead(libsumo, streets)
 
     # Ties in first appearance between the two domains: both were sorted by id within their
     # domain; re-sort agents by (first frame, agent id) so the order is global.
@@ -699,6 +941,9 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
     half = 0.5 * dims[row_agent, 0] if len(rows) else np.zeros(0)
     x = fx - half * np.cos(heading)
     y = fy - half * np.sin(heading)
+    carrier = -1
+    if with_carrier:
+        carrier = int(np.flatnonzero(ids == "veh:" + CARRIER_ID)[0])
 
     return RecordedTracks(
         agent_id=ids,
@@ -714,4 +959,38 @@ def record(files: ScenarioFiles, cfg: SumoGridConfig, seed: int) -> RecordedTrac
         n_frames=n_frames,
         sumo_version=version,
         junctions=junctions,
+        carrier=carrier,
+        carrier_desired_speed=desired,
+        carrier_path_ahead=path_ahead,
     )
+
+
+def record_scene(cfg: SumoGridConfig, seed: int, scene_id: str) -> RecordedTracks:
+    """The SUMO source's scene (:mod:`generators.sources`): :func:`build_scenario` into a temporary
+    directory named for scene ``scene_id`` and this process (:func:`generators.workers.scene_temp_prefix`,
+    so that what a killed run leaves is swept by the next one), then :func:`record`."""
+    with tempfile.TemporaryDirectory(prefix=scene_temp_prefix(scene_id)) as tmp:
+        files = build_scenario(cfg, seed, Path(tmp))
+        worst = 0.0
+        for route in range(MAX_CARRIER_ROUTES if cfg.carrier_max_stopped < 1.0 else 1):
+            rec = record(files, cfg, seed, route)
+            stopped = carrier_stopped_fraction(rec, cfg.step_s)
+            if stopped <= cfg.carrier_max_stopped:
+                return rec
+            worst = min(worst, stopped) if worst else stopped
+        raise GenerationError(f"sumo.carrier_max_stopped: the carrier was stopped in more than "
+                              f"{cfg.carrier_max_stopped:g} of the frames on each of its {MAX_CARRIER_ROUTES} routes "
+                              f"(seed {seed}; the least: {worst:.2f}); raise it or thin the traffic")
+
+
+def carrier_stopped_fraction(rec: RecordedTracks, step_s: float) -> float:
+    """The fraction of its recorded frames on which ``rec``'s carrier moves slower than
+    :data:`STOPPED_MPS` (0 without a carrier)."""
+    if rec.carrier < 0:
+        return 0.0
+    own = rec.row_agent == rec.carrier
+    x, y = rec.x[own], rec.y[own]
+    if len(x) < 2:
+        return 0.0
+    speed = np.hypot(np.gradient(x, step_s), np.gradient(y, step_s))
+    return float(np.mean(speed < STOPPED_MPS))

@@ -197,3 +197,19 @@ def simulate_odometry(
     h = heading + drift
     out[1:] = xy[0] + np.cumsum(np.stack([dist_m * np.cos(h), dist_m * np.sin(h)], axis=-1), axis=0)
     return out
+
+
+def simulate_ego_odometry(speed: np.ndarray, yaw_rate: np.ndarray, dt: float, cfg: OdometryNoiseConfig,
+                          rng: np.random.Generator) -> np.ndarray:
+    """A vehicle's measured speed and yaw rate (T, 2) from the true ones (T,) m/s and (T,) rad/s
+    sampled every ``dt`` s, with the error model of :class:`OdometryNoiseConfig`: speed
+    ``v * (1 + scale + sigma_speed_frac * n)`` (scale drawn once), yaw rate plus a gyro bias drawn
+    once and white noise of ``sigma_heading_rad / sqrt(dt)`` (whose integral is the heading random
+    walk of :func:`simulate_odometry`)."""
+    speed = np.asarray(speed, np.float64)
+    yaw_rate = np.asarray(yaw_rate, np.float64)
+    scale = rng.standard_normal() * cfg.sigma_scale_frac
+    bias = rng.standard_normal() * cfg.sigma_gyro_bias_rad_s
+    v = speed * (1.0 + scale + cfg.sigma_speed_frac * rng.standard_normal(len(speed)))
+    w = yaw_rate + bias + cfg.sigma_heading_rad / np.sqrt(dt) * rng.standard_normal(len(yaw_rate))
+    return np.stack([np.maximum(v, 0.0), w], axis=-1)

@@ -68,6 +68,14 @@ CAMERAS_SCHEMA = pa.schema(
     + [(c, pa.float64()) for c in CAMERA_ROTATION + ("t1", "t2", "t3")]
 )
 
+#: Optional cameras columns (a moving camera with ego inputs): the carrier's own signals on each
+#: frame: its noisy GPS (m), its measured speed (m/s) and yaw rate (rad/s), and the plan it makes
+#: on that frame (``T_plan`` x (forward m, left m, heading change rad), flattened row-major).
+OPTIONAL_CAMERAS = {"ego_sensor_x": pa.float64(), "ego_sensor_y": pa.float64(), "ego_speed": pa.float64(),
+                    "ego_yaw_rate": pa.float64(), "ego_plan": pa.list_(pa.float32())}
+#: The optional columns of each table.
+OPTIONAL_COLUMNS = {"tracks": OPTIONAL_TRACKS, "cameras": OPTIONAL_CAMERAS}
+
 TABLE_SCHEMAS = {"agents": AGENTS_SCHEMA, "tracks": TRACKS_SCHEMA, "cameras": CAMERAS_SCHEMA}
 
 
@@ -123,7 +131,8 @@ class DatasetMeta:
 def validate_table(table: pa.Table, kind: str, where: str) -> None:
     """Check a table's columns and types against the schema of ``kind`` (agents/tracks/cameras).
 
-    Extra columns are allowed only for tracks: the ``imu_`` prefix and :data:`OPTIONAL_TRACKS`.
+    Extra columns are allowed only for tracks (the ``imu_`` prefix and :data:`OPTIONAL_TRACKS`)
+    and cameras (:data:`OPTIONAL_CAMERAS`).
     """
     schema = TABLE_SCHEMAS[kind]
     for f in schema:
@@ -133,10 +142,11 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
         if got != f.type:
             raise DataError(f"{where}: column {f.name!r}: expected type {f.type}, got {got}")
     extra = [c for c in table.column_names if c not in schema.names]
-    bad = [c for c in extra if not (kind == "tracks" and (c.startswith("imu_") or c in OPTIONAL_TRACKS))]
+    optional = OPTIONAL_COLUMNS.get(kind, {})
+    bad = [c for c in extra if not ((kind == "tracks" and c.startswith("imu_")) or c in optional)]
     for c in extra:
-        if kind == "tracks" and c in OPTIONAL_TRACKS and table.schema.field(c).type != OPTIONAL_TRACKS[c]:
-            raise DataError(f"{where}: column {c!r}: expected type {OPTIONAL_TRACKS[c]}, got {table.schema.field(c).type}")
+        if c in optional and table.schema.field(c).type != optional[c]:
+            raise DataError(f"{where}: column {c!r}: expected type {optional[c]}, got {table.schema.field(c).type}")
     if bad:
         raise DataError(f"{where}: unexpected column {bad[0]!r}")
     if kind == "agents":
@@ -154,16 +164,23 @@ def validate_table(table: pa.Table, kind: str, where: str) -> None:
 def table_from_columns(kind: str, columns: dict[str, np.ndarray]) -> pa.Table:
     """Build a table of ``kind`` from numpy columns, cast to the schema's types, in schema order.
 
-    Optional tracks columns (:data:`OPTIONAL_TRACKS`, then any ``imu_*`` as float32, sorted)
-    present in ``columns`` follow the schema's.
+    Optional columns (:data:`OPTIONAL_COLUMNS`, then for tracks any ``imu_*`` as float32, sorted)
+    present in ``columns`` follow the schema's. A list column (``ego_plan``) is given as a 2D
+    array, one row per table row.
     """
     schema = TABLE_SCHEMAS[kind]
-    if kind == "tracks":
-        schema = pa.schema(list(schema) + [(c, t) for c, t in OPTIONAL_TRACKS.items() if c in columns]
-                           + [(c, pa.float32()) for c in sorted(columns) if c.startswith("imu_")])
+    schema = pa.schema(list(schema) + [(c, t) for c, t in OPTIONAL_COLUMNS.get(kind, {}).items() if c in columns]
+                       + [(c, pa.float32()) for c in sorted(columns) if kind == "tracks" and c.startswith("imu_")])
     missing = [n for n in schema.names if n not in columns]
     if missing:
         raise DataError(f"{kind}: missing column {missing[0]!r}")
-    arrays = [pa.array(np.asarray(columns[f.name], dtype=object if f.type == pa.string() else None), type=f.type)
-              for f in schema]
+    def column(f: pa.Field) -> pa.Array:
+        if pa.types.is_list(f.type):
+            rows = np.asarray(columns[f.name], dtype=np.float32)
+            rows = rows.reshape(len(rows), -1)
+            offsets = pa.array(np.arange(len(rows) + 1, dtype=np.int32) * rows.shape[1], type=pa.int32())
+            return pa.ListArray.from_arrays(offsets, pa.array(rows.ravel(), type=f.type.value_type), type=f.type)
+        return pa.array(np.asarray(columns[f.name], dtype=object if f.type == pa.string() else None), type=f.type)
+
+    arrays = [column(f) for f in schema]
     return pa.Table.from_arrays(arrays, schema=schema)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generators import sumo_grid
+from generators import sources, sumo_grid
 from generators.sumo_grid import (
     RecordedTracks,
     ScenarioFiles,
@@ -18,6 +18,8 @@ from generators.sumo_grid import (
     record,
     step_bare,
 )
+from generators.workers import scene_temp_prefix
+from oostraj_bench.config import from_dict
 from oostraj_bench.errors import ConfigError, GenerationError
 
 CFG = SumoGridConfig(duration_s=20.0, warmup_s=10.0)
@@ -108,6 +110,23 @@ def test_deterministic(scene: tuple[ScenarioFiles, RecordedTracks], tmp_path: Pa
     assert _equal(tr, record(files2, CFG, 1))
 
 
+def test_the_source_records_in_a_swept_temporary(scene: tuple[ScenarioFiles, RecordedTracks],
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """The registry's SUMO source (:mod:`generators.sources`): the same tracks, built in a temporary
+    directory named for the scene and this process (what a killed run leaves is swept), removed after."""
+    _, tr = scene
+    built: list[Path] = []
+
+    def build(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFiles:
+        built.append(Path(workdir))
+        return build_scenario(cfg, seed, workdir)
+
+    monkeypatch.setattr(sumo_grid, "build_scenario", build)
+    got = sources.SOURCES["sumo"].record(CFG, 1, "s0007")
+    assert _equal(tr, got) and got.carrier == -1
+    assert len(built) == 1 and built[0].name.startswith(scene_temp_prefix("s0007")) and not built[0].exists()
+
+
 def test_other_seed_differs(
     scene: tuple[ScenarioFiles, RecordedTracks], other_seed: RecordedTracks
 ) -> None:
@@ -167,20 +186,31 @@ def test_step_bare(scene: tuple[ScenarioFiles, RecordedTracks]) -> None:
 def test_config_bad_value_names_field() -> None:
     with pytest.raises(ConfigError, match=r"^sumo\.grid_number: .*>= 2.*got 1$"):
         SumoGridConfig(grid_number=1)
+    with pytest.raises(ConfigError, match=r"^sumo\.grid_number: expected an integer <= 30, got 31$"):
+        SumoGridConfig(grid_number=31)
     with pytest.raises(ConfigError, match=r"^sumo\.step_s: "):
         SumoGridConfig(step_s=0.0)
     with pytest.raises(ConfigError, match=r"^sumo\.lanes: "):
         SumoGridConfig(lanes=True)
-    with pytest.raises(ConfigError, match=r"^scene\.sumo\.duration_s: "):
-        SumoGridConfig.from_dict({"duration_s": -5}, where="scene.sumo")
+    with pytest.raises(ConfigError, match=r"^sumo\.duration_s: expected a number in \(0, 86400\] seconds, got -5\.0$"):
+        from_dict(SumoGridConfig, {"duration_s": -5}, "sumo")
+    with pytest.raises(ConfigError, match=r"^sumo\.warmup_s: expected a multiple of step_s=0\.1 seconds, got 10\.05$"):
+        from_dict(SumoGridConfig, {"warmup_s": 10.05}, "sumo")
     with pytest.raises(ConfigError, match=r"^sumo\.vehicle_period_s: "):
-        SumoGridConfig.from_dict({"vehicle_period_s": "fast"})
+        from_dict(SumoGridConfig, {"vehicle_period_s": "fast"}, "sumo")
+    with pytest.raises(ConfigError, match=r"^sumo\.grid_length: expected a number in \[30, 10000\] metres, got nan$"):
+        from_dict(SumoGridConfig, {"grid_length": float("nan")}, "sumo")
+    # Types are checked where the table is read, naming the table given.
+    with pytest.raises(ConfigError, match=r"^scene\.sumo\.lanes: expected an integer, got 1\.5$"):
+        from_dict(SumoGridConfig, {"lanes": 1.5}, "scene.sumo")
+    with pytest.raises(ConfigError, match=r"^sumo: expected a table"):
+        from_dict(SumoGridConfig, [("lanes", 2)], "sumo")
 
 
 def test_config_unknown_key_names_key() -> None:
     with pytest.raises(ConfigError, match=r"^sumo\.grid_size: unknown key"):
-        SumoGridConfig.from_dict({"grid_size": 3})
-    cfg = SumoGridConfig.from_dict({"grid_length": 80, "duration_s": 30})
+        from_dict(SumoGridConfig, {"grid_size": 3}, "sumo")
+    cfg = from_dict(SumoGridConfig, {"grid_length": 80, "duration_s": 30}, "sumo")
     assert cfg.grid_length == 80.0 and isinstance(cfg.grid_length, float)
     assert cfg.n_frames == 300
 

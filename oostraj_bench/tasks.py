@@ -51,9 +51,10 @@ DEFAULT_PRODUCER = "generators.pipeline:generate"
 #: Why the v1 tasks are deprecated (issue 11): shown by ``oostraj tasks`` and on the board.
 V1_DEPRECATED = ("v1: test windows overlap (future-GPS and masked cross-window leaks), scene pooling unchecked, "
                  "test cameras may equal training cameras; use the v2 tasks")
-#: The same for the moving-camera v1 tasks, which have no v2 yet.
-V1_EGO_DEPRECATED = ("v1: test windows overlap (future-GPS leak), scene pooling unchecked; "
-                     "leak-free ego tasks are to come in v2")
+#: The same for the moving-camera v1 tasks (issue 12).
+V1_EGO_DEPRECATED = ("v1: test windows overlap (future-GPS leak); no ego signals in the inputs; the camera vehicle "
+                     "stopped most of the time (urban); targets mostly beyond 50 m, dots on the horizon (highway); "
+                     "use synth-urban-ego-v2 and synth-highway-ego-v2")
 
 _BUILTIN = (
     TaskSpec("synth-urban-static-v2",
@@ -77,6 +78,20 @@ _BUILTIN = (
     TaskSpec("synth-urban-static-calib-v2-mini",
              "a small synth-urban-static-calib-v2 for the demo and the tests (seconds to generate)",
              "generators/configs/synth-urban-static-calib-v2-mini.toml"),
+    TaskSpec("synth-urban-ego-v2",
+             "SUMO grid with buildings, a camera on a dedicated car that keeps driving; targets within 60 m; the car's "
+             "own GPS, odometry and traffic-free plan are inputs; leak-free val/test windows",
+             "generators/configs/synth-urban-ego-v2.toml"),
+    TaskSpec("synth-urban-ego-v2-mini",
+             "a small synth-urban-ego-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-ego-v2-mini.toml"),
+    TaskSpec("synth-highway-ego-v2",
+             "highway-env 5-lane highway, cars and trucks, a 60 deg dashcam on an ego keeping the middle lane; targets "
+             "within 80 m hidden by traffic or beside the view; the ego's GPS, odometry and plan are inputs",
+             "generators/configs/synth-highway-ego-v2.toml"),
+    TaskSpec("synth-highway-ego-v2-mini",
+             "a small synth-highway-ego-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-highway-ego-v2-mini.toml"),
     TaskSpec("synth-urban-static-v1",
              "SUMO grid, pedestrians and vehicles, pole-mounted camera at an intersection",
              "generators/configs/synth-urban-static-v1.toml", deprecated=V1_DEPRECATED),

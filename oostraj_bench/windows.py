@@ -2,7 +2,9 @@
 
 A window observes frames ``[s, s + t_obs)`` and predicts ``[s + t_obs, s + t_obs + t_pred)``.
 An eligible target exists for the whole window, stays in front of the camera with its box centre
-inside the extended image plane (x in [-W, 2W], y in [-H, 2H]) and, under the ``out-of-sight``
+inside the extended image plane (x in [-W, 2W], y in [-H, 2H]) (and, where ``max_box_scale`` > 0,
+its box no larger than that many images; where ``max_target_range_m`` > 0, within that range of
+the camera at the last observed frame) and, under the ``out-of-sight``
 protocol, is not visible in any observation frame; under the ``masked`` protocol (the paper's,
 on Vi-Fi and JRDB) it is visible throughout the observation and masked: the model sees only its
 sensor track, as for any out-of-sight target. Context agents are visible (both modalities)
@@ -58,7 +60,11 @@ class WindowSpec:
     keeps a seeded choice of at most that many. ``leak_free`` applies to val and test only.
     ``calib_history_s`` = 0 gives no calibration history; otherwise ``round(calib_history_s * hz)``
     frames before each window, sampled every ``calib_stride`` frames, for up to
-    ``calib_max_agents`` agents.
+    ``calib_max_agents`` agents. ``max_target_range_m`` > 0: a target is at most that far (on the
+    ground, metres) from the camera at the last observed frame (needs the camera).
+    ``max_box_scale`` > 0: a target's box is at most that many image widths wide and image heights
+    high on every frame of the window (an agent beside the camera, its box thousands of pixels
+    wide and mostly outside the image, is not a target).
     """
 
     t_obs: int = 100
@@ -72,6 +78,8 @@ class WindowSpec:
     calib_history_s: float = 0.0
     calib_max_agents: int = 16
     calib_stride: int = 5
+    max_target_range_m: float = 0.0
+    max_box_scale: float = 0.0
 
     def __post_init__(self) -> None:
         require(self.t_obs >= 2, "windows.t_obs", "an integer >= 2", self.t_obs)
@@ -88,6 +96,12 @@ class WindowSpec:
                 "a finite number of seconds >= 0", self.calib_history_s)
         require(self.calib_max_agents >= 1, "windows.calib_max_agents", "an integer >= 1", self.calib_max_agents)
         require(self.calib_stride >= 1, "windows.calib_stride", "an integer >= 1", self.calib_stride)
+        r = self.max_target_range_m
+        require(isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0,
+                "windows.max_target_range_m", "a distance >= 0 m (0: no bound)", r)
+        b = self.max_box_scale
+        require(isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) and b >= 0,
+                "windows.max_box_scale", "a scale >= 0 (0: no bound)", b)
 
     def history_frames(self, hz: float) -> int:
         """H, the calibration history in frames at ``hz`` (0 without calibration history)."""
@@ -116,10 +130,16 @@ class Inputs:
         calib_box: (B, M, Tc, 4) their boxes, pixels (0 where masked); None likewise.
         calib_mask: (B, M, Tc) bool, True where the agent is visible with both modalities on
             that sample; None likewise.
-        ego_sensor: (B, T_obs, 2) the camera vehicle's noisy GPS over the observation, metres;
-            None where the camera is static or unknown (nothing fills it yet).
-        ego_odometry: (B, T_obs, 2) its noisy speed (m/s) and yaw rate (rad/s); None likewise.
-        ego_plan: (B, T_pred, 2) its planned positions over the future, metres; None likewise.
+        ego_sensor: (B, T_obs, 2) the camera vehicle's noisy GPS over the observation (the
+            agents' GPS model), metres; None where the camera is static or unknown, or the task
+            gives no ego inputs.
+        ego_odometry: (B, T_obs, 2) its measured speed (m/s) and yaw rate (rad/s), with the
+            task's odometry noise; None likewise.
+        ego_plan: (B, T_pred, 3) its traffic-free plan, made at the last observed frame without
+            knowledge of the other agents: the planned pose ``k + 1`` frames later as forward
+            (m), left (m) and heading change (rad) in its body frame at the last observed frame
+            (never its realised motion, which stays in the truth); None likewise. The camera's
+            mount on the vehicle is fixed per task and not given.
     """
 
     target_sensor: np.ndarray
@@ -327,26 +347,84 @@ def dense_scenes(ds: Dataset, scene_ids: list[str], min_frames: int):
             yield k, scene_id, sc
 
 
-def _scene_cameras(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
-    """(F, 3, 4) projection matrices of a scene's frames, or None where the camera is unknown."""
+def _camera_rows(ds: Dataset, scene_id: str) -> pa.Table | None:
+    """The ``cameras`` rows of a scene, or None where the camera is unknown."""
     if ds.cameras is None:
         return None
     cams = ds.cameras.filter(pc.equal(ds.cameras.column("scene_id"), scene_id))
-    if cams.num_rows == 0:
+    return cams if cams.num_rows else None
+
+
+def _per_frame(cams: pa.Table, values: np.ndarray, frame0: int, n_frames: int, fill: float) -> np.ndarray:
+    """``values`` (C, ...) of the camera rows spread over the scene's frames (F, ...): a static
+    camera's one row (frame -1) on every frame, a moving camera's rows on their frames, ``fill``
+    elsewhere."""
+    frames = _col(cams, "frame", np.int64)
+    if len(frames) == 1 and frames[0] == -1:
+        return np.broadcast_to(values[0], (n_frames,) + values.shape[1:])
+    out = np.full((n_frames,) + values.shape[1:], fill, values.dtype)
+    sel = (frames >= frame0) & (frames < frame0 + n_frames)
+    out[frames[sel] - frame0] = values[sel]
+    return out
+
+
+def _pose(cams: pa.Table) -> tuple[np.ndarray, np.ndarray]:
+    R = np.stack([_col(cams, c, np.float64) for c in CAMERA_ROTATION], axis=-1).reshape(-1, 3, 3)
+    t = np.stack([_col(cams, c, np.float64) for c in ("t1", "t2", "t3")], axis=-1)
+    return R, t
+
+
+def _scene_cameras(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
+    """(F, 3, 4) projection matrices of a scene's frames, or None where the camera is unknown."""
+    cams = _camera_rows(ds, scene_id)
+    if cams is None:
         return None
     fx, fy, cx, cy = (_col(cams, c, np.float64) for c in ("fx", "fy", "cx", "cy"))
     K = np.zeros((cams.num_rows, 3, 3))
     K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = fx, fy, cx, cy, 1.0
-    R = np.stack([_col(cams, c, np.float64) for c in CAMERA_ROTATION], axis=-1).reshape(-1, 3, 3)
-    t = np.stack([_col(cams, c, np.float64) for c in ("t1", "t2", "t3")], axis=-1)
+    R, t = _pose(cams)
     P = (K @ np.concatenate([R, t[:, :, None]], axis=2)).astype(np.float32)
-    frames = _col(cams, "frame", np.int64)
-    if len(frames) == 1 and frames[0] == -1:
-        return np.broadcast_to(P[0], (n_frames, 3, 4))
-    out = np.full((n_frames, 3, 4), np.nan, np.float32)
-    sel = (frames >= frame0) & (frames < frame0 + n_frames)
-    out[frames[sel] - frame0] = P[sel]
-    return out
+    return _per_frame(cams, P, frame0, n_frames, np.nan)
+
+
+def _scene_camera_centres(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
+    """(F, 3) the camera's centre on the scene's frames, metres (NaN where unknown), or None."""
+    cams = _camera_rows(ds, scene_id)
+    if cams is None:
+        return None
+    R, t = _pose(cams)
+    return _per_frame(cams, -np.einsum("cji,cj->ci", R, t), frame0, n_frames, np.nan)
+
+
+@dataclass
+class _Ego:
+    """A moving camera's carrier signals on a scene's frames (NaN where absent)."""
+
+    sensor: np.ndarray     # (F, 2) m
+    odometry: np.ndarray   # (F, 2) m/s, rad/s
+    plan: np.ndarray       # (F, T_plan, 3) forward m, left m, heading change rad
+
+
+def _scene_ego(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> _Ego | None:
+    """The carrier's signals of a scene (the optional ``ego_*`` cameras columns), or None where
+    the dataset has none."""
+    cams = _camera_rows(ds, scene_id)
+    if cams is None or "ego_plan" not in cams.column_names:
+        return None
+    plan_col = cams.column("ego_plan").combine_chunks()
+    lengths = pc.list_value_length(plan_col).to_numpy(zero_copy_only=False)
+    if len(lengths) == 0 or (lengths != lengths[0]).any() or lengths[0] % 3:
+        raise DataError(f"cameras.parquet: scene {scene_id!r}: column 'ego_plan': expected lists of one length, "
+                        "a multiple of 3 (forward, left, heading change per planned frame)")
+    plan = plan_col.flatten().to_numpy(zero_copy_only=False).astype(np.float32).reshape(len(lengths), -1, 3)
+    sensor = np.stack([_col(cams, "ego_sensor_x", np.float32), _col(cams, "ego_sensor_y", np.float32)], axis=-1)
+    odo = np.stack([_col(cams, "ego_speed", np.float32), _col(cams, "ego_yaw_rate", np.float32)], axis=-1)
+    return _Ego(*(_per_frame(cams, v, frame0, n_frames, np.nan) for v in (sensor, odo, plan)))
+
+
+def has_ego_inputs(ds: Dataset) -> bool:
+    """Whether the dataset's cameras carry the carrier's own signals (``ego_*`` columns)."""
+    return ds.cameras is not None and "ego_plan" in ds.cameras.column_names
 
 
 def image_size(ds: Dataset) -> tuple[int, int]:
@@ -366,9 +444,19 @@ class _Cut:
     ctx: np.ndarray      # (W, N) int64 context agent indices, -1 where the slot is empty
 
 
-def _eligibility(sc: _Scene, spec: WindowSpec, W: int, H: int, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _in_range(sc: _Scene, centres: np.ndarray, ends: np.ndarray, max_range: float) -> np.ndarray:
+    """(A, S) whether each agent is within ``max_range`` m (on the ground) of the camera centre
+    ``centres`` (F, 3) on the frames ``ends`` (S,)."""
+    d = sc.world[:, ends, :].astype(np.float64) - centres[None, ends, :2]
+    with np.errstate(invalid="ignore"):
+        return np.hypot(d[..., 0], d[..., 1]) <= max_range
+
+
+def _eligibility(sc: _Scene, spec: WindowSpec, W: int, H: int, starts: np.ndarray,
+                 centres: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(eligible, ctx_ok)``, each (A, S) bool over the agents and the start frames ``starts``:
-    may the agent be a window's target, may it be a context agent."""
+    may the agent be a window's target, may it be a context agent. ``centres`` (F, 3): the camera
+    centre per frame, needed where ``spec.max_target_range_m`` > 0."""
     T, L = spec.t_obs, spec.t_obs + spec.t_pred
     centre = box_centers(sc.box)
     with np.errstate(invalid="ignore"):
@@ -377,12 +465,20 @@ def _eligibility(sc: _Scene, spec: WindowSpec, W: int, H: int, starts: np.ndarra
             & (centre[..., 0] >= -W) & (centre[..., 0] <= 2 * W)
             & (centre[..., 1] >= -H) & (centre[..., 1] <= 2 * H)
         )
+    if spec.max_box_scale > 0:
+        with np.errstate(invalid="ignore"):
+            plane &= (sc.box[..., 2] <= spec.max_box_scale * W) & (sc.box[..., 3] <= spec.max_box_scale * H)
     ctx_ok = _window_all(sc.exists & sc.visible & np.isfinite(sc.sensor).all(-1), starts, T)
     eligible = _window_all(sc.exists & plane, starts, L)
     if spec.protocol == "masked":
         eligible &= ctx_ok
     else:
         eligible &= _window_none(sc.visible, starts, T)
+    if spec.max_target_range_m > 0:
+        if centres is None:
+            raise DataError(f"windows.max_target_range_m: scene {sc.scene_id!r} has no known camera to measure "
+                            "a target's range from (set it to 0 for this dataset)")
+        eligible &= _in_range(sc, centres, starts + T - 1, spec.max_target_range_m)
     return eligible, ctx_ok
 
 
@@ -576,7 +672,9 @@ def _calibration(sc: _Scene, cut: _Cut, spec: WindowSpec, history: int, excluded
 def _cut_scene(ds: Dataset, split: str, sc: _Scene, spec: WindowSpec, W: int, H: int, k: int, seed: int) -> _Cut:
     history = spec.history_frames(ds.meta.hz)
     starts = _starts(sc.exists.shape[1], spec, history)
-    eligible, ctx_ok = _eligibility(sc, spec, W, H, starts)
+    centres = (_scene_camera_centres(ds, sc.scene_id, sc.frame0, sc.exists.shape[1])
+               if spec.max_target_range_m > 0 else None)
+    eligible, ctx_ok = _eligibility(sc, spec, W, H, starts, centres)
     if spec.leak_free and split in HELD_OUT:
         return _cut_leak_free(starts, eligible, ctx_ok, spec, k, seed)
     return _cut_overlapping(starts, eligible, ctx_ok, spec, k, seed)
@@ -637,6 +735,12 @@ def _gather(ds: Dataset, scene_id: str, sc: _Scene, cut: _Cut, spec: WindowSpec,
                else _reasons_of(sc, a, s, T, max_occ)),
         "nr": np.array([float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) for e in err], dtype=np.float64),
     }
+    ego = _scene_ego(ds, scene_id, sc.frame0, sc.exists.shape[1])
+    if ego is not None:
+        if ego.plan.shape[1] < spec.t_pred:
+            raise DataError(f"cameras.parquet: scene {scene_id!r}: column 'ego_plan': plans of {ego.plan.shape[1]} "
+                            f"frames, fewer than windows.t_pred = {spec.t_pred}")
+        out.update({"es": ego.sensor[obs], "eo": ego.odometry[obs], "ep": ego.plan[s + T - 1, :spec.t_pred]})
     if history:
         cs_, cb_, cmask, cagent = _calibration(sc, cut, spec, history, calib_excluded, k, seed)
         out.update({"ks": cs_, "kb": cb_, "km": cmask,
@@ -664,7 +768,7 @@ def build_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> Windo
             continue
         parts.append(_gather(ds, scene_id, sc, cut, spec, history,
                              cut if split in HELD_OUT else None, k, seed, max_occ))
-    return _assemble(parts, spec, W, H, ds.meta.hz, ds.meta.content_hash, history)
+    return _assemble(parts, spec, W, H, ds.meta.hz, ds.meta.content_hash, history, has_ego_inputs(ds))
 
 
 def count_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> int:
@@ -686,13 +790,18 @@ def check_task_windows(ds: Dataset, spec: WindowSpec, seed: int) -> int:
         kind = "leak-free " if spec.leak_free else ""
         history = spec.history_frames(ds.meta.hz)
         after = f" after {history} frames of calibration history" if history else ""
+        rng = (f", targets within windows.max_target_range_m = {spec.max_target_range_m:g} m of the camera"
+               if spec.max_target_range_m > 0 else "")
         raise DataError(f"task {ds.meta.name!r}: the window spec gives no {kind}test window "
                         f"({len(ds.meta.splits.get('test', []))} test scenes, windows of "
-                        f"{spec.t_obs} + {spec.t_pred} frames{after}, min_context {spec.min_context})")
+                        f"{spec.t_obs} + {spec.t_pred} frames{after}, min_context {spec.min_context}{rng})")
     return n
 
 
-def _assemble(parts: list[dict], spec: WindowSpec, W: int, H: int, hz: float, key: str, history: int) -> WindowSet:
+def _assemble(parts: list[dict], spec: WindowSpec, W: int, H: int, hz: float, key: str, history: int,
+              ego: bool = False) -> WindowSet:
+    """The windows' :class:`WindowSet` from the per-scene ``parts``; ``ego``: the dataset carries ego
+    inputs (the ``ego_*`` fields are arrays, else None)."""
     T, Tp, N = spec.t_obs, spec.t_pred, spec.max_context
     M, tc = spec.calib_max_agents, (history // spec.calib_stride if history else 0)
 
@@ -720,6 +829,9 @@ def _assemble(parts: list[dict], spec: WindowSpec, W: int, H: int, hz: float, ke
         calib_sensor=cat("ks", (M, tc, 2), np.float32) if history else None,
         calib_box=cat("kb", (M, tc, 4), np.float32) if history else None,
         calib_mask=cat("km", (M, tc), bool) if history else None,
+        ego_sensor=cat("es", (T, 2), np.float32) if ego else None,
+        ego_odometry=cat("eo", (T, 2), np.float32) if ego else None,
+        ego_plan=cat("ep", (Tp, 3), np.float32) if ego else None,
     )
     truth = Truth(
         box_obs=cat("bo", (T, 4), np.float32),

@@ -1,0 +1,550 @@
+"""``EgoPinhole``: a geometric baseline for a camera on a moving vehicle, using the vehicle's own signals.
+
+On the moving-camera tasks the camera is mounted rigidly on a vehicle (the ego) whose noisy GPS
+(``inputs.ego_sensor``), odometry (``inputs.ego_odometry``: speed and yaw rate) and traffic-free
+plan over the future (``inputs.ego_plan``) are given. The camera's pose on a frame is the ego's
+pose composed with a fixed, unknown mount: ``forward_m`` ahead of the footprint centre along the
+heading, ``height_m`` above the ground, looking along the heading turned by ``yaw_rad`` and tilted
+down by ``pitch_rad``; intrinsics are square pixels with the principal point at the image centre
+and an unknown focal length ``focal_px``.
+
+1. Ego trajectory: the odometry is dead-reckoned into a relative path, which a 2D rigid
+   transform (Kabsch, vectorised over windows) aligns to the GPS track: the ego's world poses on
+   every observed frame. Future poses are the last observed pose composed with the plan.
+2. ``fit``: the mount and focal length are learned by soft-L1 least squares pooled over a seeded
+   choice of training windows, on (ground point, box foot) pairs of the context agents and, in
+   training only, of the target (its sensor track against its true boxes). The residuals are
+   taken on the ground, where the sensor noise lives: the box foot's ray meets the ground, less
+   the sensor position moved towards the camera by the agent type's mean foot reach (a box's
+   bottom edge is its nearest corner, not its centre). Residuals in pixels would weigh the near
+   agents' sensor noise most and bias the fit (1 m of sensor noise made the height 10% high).
+   Each window also gets a small correction of its ego pose (shift and turn, with a Gaussian
+   prior of the GPS's size): a per-window nuisance fitted jointly, so that the GPS error of one
+   window is not read as mount. The focal length is initialised from a coarse grid.
+3. ``predict``: the mount is kept and each window's pose correction is refined from its own
+   context pairs (skipped where it has fewer than ``min_pairs``); where the ego hardly moves over
+   the observation the GPS says nothing of its heading, which is then searched on a grid. The
+   target's track is the polynomial smoothing of its sensor track, continued at constant velocity;
+   its boxes are a typical-size 3D box of its type, heading along its velocity, projected through
+   the per-frame cameras (observed poses, then planned poses). A box with a corner behind the
+   camera is set to 0 and all boxes are clipped near the image, as the true-camera reference does.
+
+Angles are radians, distances metres, pixels px; poses are ``(x, y, heading)`` in the task's world
+frame (which differs per scene: nothing here assumes an absolute orientation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import coo_matrix
+
+from oostraj_bench.camera import NEAR_PLANE_M, box_corners, box_feet, look_rotation
+from oostraj_bench.protocol import Prediction
+from oostraj_bench.windows import Inputs, WindowSet
+
+from baselines.geometric import polynomial_smooth
+from baselines.image_geometry import extrapolate, linear_velocity
+
+#: Typical 3D box (length, width, height) m by agent type; unknown types are drawn as pedestrians.
+TYPICAL_SIZE = {"pedestrian": (0.5, 0.5, 1.75), "vehicle": (4.5, 1.8, 1.5), "cyclist": (1.8, 0.6, 1.7)}
+
+#: Bounds (low, high) of the rig's parameters, in the order of :class:`EgoRig`'s fields.
+RIG_BOUNDS = ((-3.0, 4.0), (1.0, 3.0), (math.radians(-10.0), math.radians(20.0)),
+              (math.radians(-10.0), math.radians(10.0)), (300.0, 3000.0))
+
+#: The rig from which every fit starts (the focal length is then chosen on a grid).
+RIG_START = (0.0, 1.6, math.radians(2.0), 0.0, 800.0)
+
+#: Bounds of a window's pose correction ``(dx, dy, dheading)``, m, m, rad (the heading is free to
+#: turn from any start of the heading grid).
+CORRECTION_BOUND = (15.0, 15.0, 2.0 * math.pi)
+
+#: Heading candidates searched where the ego hardly moves over the observation.
+HEADING_GRID = 24
+
+
+@dataclass(frozen=True)
+class EgoRig:
+    """The camera's mount on the ego and its focal length.
+
+    Attributes:
+        forward_m: offset of the camera ahead of the ego's footprint centre, along its heading, m.
+        height_m: height of the camera above the ground, m.
+        pitch_rad: downward tilt of the optical axis, rad (positive looks down).
+        yaw_rad: turn of the optical axis from the ego's heading, rad (CCW).
+        focal_px: focal length, px (square pixels, principal point at the image centre).
+    """
+
+    forward_m: float
+    height_m: float
+    pitch_rad: float
+    yaw_rad: float
+    focal_px: float
+
+    def as_array(self) -> np.ndarray:
+        """(5,) the fields in order."""
+        return np.array([self.forward_m, self.height_m, self.pitch_rad, self.yaw_rad, self.focal_px])
+
+
+# --- the ego's trajectory ------------------------------------------------------------------------
+
+def dead_reckon(odometry: np.ndarray, dt: float) -> np.ndarray:
+    """Relative poses (B, T, 3) ``(x, y, heading)`` integrated from odometry (B, T, 2).
+
+    ``odometry[..., 0]`` is the speed (m/s) and ``odometry[..., 1]`` the yaw rate (rad/s) on each
+    frame, ``dt`` the seconds between frames. Trapezoidal in time: each step moves the mean speed
+    of its two frames along the mean heading. The path starts at the origin with heading 0.
+    A non-finite reading counts as 0 (no motion, no turn).
+    """
+    odo = np.nan_to_num(np.asarray(odometry, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    B, T = odo.shape[:2]
+    v, w = odo[..., 0], odo[..., 1]
+    heading = np.zeros((B, T))
+    heading[:, 1:] = np.cumsum(0.5 * (w[:, 1:] + w[:, :-1]) * dt, axis=1)
+    step = 0.5 * (v[:, 1:] + v[:, :-1]) * dt                       # (B, T - 1) m
+    mid = 0.5 * (heading[:, 1:] + heading[:, :-1])
+    xy = np.zeros((B, T, 2))
+    xy[:, 1:, 0] = np.cumsum(step * np.cos(mid), axis=1)
+    xy[:, 1:, 1] = np.cumsum(step * np.sin(mid), axis=1)
+    return np.concatenate([xy, heading[..., None]], axis=-1)
+
+
+def rigid_align(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 2D rigid transforms that best map ``src`` (B, T, 2) onto ``dst`` (B, T, 2) (least squares).
+
+    Kabsch/Procrustes in the plane, vectorised over windows; non-finite points of ``dst`` are left
+    out. Returns the rotation angles (B,) rad and translations (B, 2) m such that
+    ``R(angle) @ src + shift`` approximates ``dst``. Where the centred ``src`` is all zero (no
+    motion) the angle is 0.
+    """
+    src = np.asarray(src, np.float64)
+    dst = np.asarray(dst, np.float64)
+    ok = np.isfinite(dst).all(axis=-1) & np.isfinite(src).all(axis=-1)           # (B, T)
+    wgt = ok / np.maximum(ok.sum(axis=1, keepdims=True), 1)
+    s = np.where(ok[..., None], src, 0.0)
+    d = np.where(ok[..., None], dst, 0.0)
+    mu_s = np.einsum("bt,btd->bd", wgt, s)
+    mu_d = np.einsum("bt,btd->bd", wgt, d)
+    a, b = s - mu_s[:, None], d - mu_d[:, None]
+    dot = np.einsum("bt,bt->b", wgt, a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1])
+    cross = np.einsum("bt,bt->b", wgt, a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+    angle = np.arctan2(cross, dot)
+    c, sn = np.cos(angle), np.sin(angle)
+    shift = mu_d - np.stack([c * mu_s[:, 0] - sn * mu_s[:, 1], sn * mu_s[:, 0] + c * mu_s[:, 1]], axis=-1)
+    return angle, shift
+
+
+def ego_world_poses(ego_sensor: np.ndarray, ego_odometry: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ego's world poses (B, T, 3) on the observed frames, and its dead-reckoned travel (B,) m.
+
+    The odometry (B, T, 2) is dead-reckoned (:func:`dead_reckon`) and the path aligned to the GPS
+    (B, T, 2) m by :func:`rigid_align`; the heading is the relative heading plus the rotation.
+    """
+    rel = dead_reckon(ego_odometry, dt)
+    angle, shift = rigid_align(rel[..., :2], ego_sensor)
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    x = c * rel[..., 0] - s * rel[..., 1] + shift[:, None, 0]
+    y = s * rel[..., 0] + c * rel[..., 1] + shift[:, None, 1]
+    travel = np.linalg.norm(np.diff(rel[..., :2], axis=1), axis=-1).sum(axis=1)
+    return np.stack([x, y, rel[..., 2] + angle[:, None]], axis=-1), travel
+
+
+def compose_plan(last: np.ndarray, plan: np.ndarray) -> np.ndarray:
+    """World poses (B, T_pred, 3) of a plan (B, T_pred, 3) made at the poses ``last`` (B, 3).
+
+    The plan's columns are forward (m), left (m) and heading change (rad) relative to ``last``,
+    in its body frame.
+    """
+    plan = np.asarray(plan, np.float64)
+    c, s = np.cos(last[:, None, 2]), np.sin(last[:, None, 2])
+    fwd, left = plan[..., 0], plan[..., 1]
+    return np.stack([last[:, None, 0] + c * fwd - s * left, last[:, None, 1] + s * fwd + c * left,
+                     last[:, None, 2] + plan[..., 2]], axis=-1)
+
+
+def correct_poses(poses: np.ndarray, pivot: np.ndarray, correction: np.ndarray) -> np.ndarray:
+    """Poses (..., 3) turned by ``correction[..., 2]`` rad about ``pivot`` (..., 2) m, then shifted
+    by ``correction[..., :2]`` m (all broadcast)."""
+    c, s = np.cos(correction[..., 2]), np.sin(correction[..., 2])
+    dx, dy = poses[..., 0] - pivot[..., 0], poses[..., 1] - pivot[..., 1]
+    return np.stack([pivot[..., 0] + c * dx - s * dy + correction[..., 0],
+                     pivot[..., 1] + s * dx + c * dy + correction[..., 1],
+                     poses[..., 2] + correction[..., 2]], axis=-1)
+
+
+# --- the camera ---------------------------------------------------------------------------------
+
+def project_ground(ground: np.ndarray, poses: np.ndarray, rig: np.ndarray,
+                   image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) and depths (...,) m of ground points (..., 2) m seen from ego ``poses`` (..., 3).
+
+    ``rig`` is :meth:`EgoRig.as_array` (5,). The camera frame is :func:`look_rotation`'s
+    (x right, y down, z forward); depths are clamped to the near plane before the division, so
+    that a point behind the camera gives a large but finite pixel (least squares keeps going).
+    """
+    fwd, height, pitch, yaw, f = rig
+    h = poses[..., 2]
+    cy, sy = np.cos(h + yaw), np.sin(h + yaw)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    dx = ground[..., 0] - poses[..., 0] - fwd * np.cos(h)
+    dy = ground[..., 1] - poses[..., 1] - fwd * np.sin(h)
+    xc = sy * dx - cy * dy
+    yc = -sp * (cy * dx + sy * dy) + cp * height
+    zc = cp * (cy * dx + sy * dy) + sp * height
+    inv = f / np.maximum(zc, NEAR_PLANE_M)
+    W, H = image_size
+    return np.stack([xc * inv + W / 2.0, yc * inv + H / 2.0], axis=-1), zc
+
+
+#: Smallest downward slope (camera-ray drop per unit of travel) of a foot ray: a foot on or
+#: above the horizon meets the ground at most ``height / MIN_RAY_DROP`` m away.
+MIN_RAY_DROP = 0.005
+
+
+def backproject_feet(pix: np.ndarray, poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """Ground points (..., 2) m where the rays of pixels (..., 2) from ego ``poses`` (..., 3) meet
+    the ground (z = 0); ``rig`` is :meth:`EgoRig.as_array` (5,).
+
+    The inverse of :func:`project_ground` below the horizon; a ray on or above it is taken to
+    drop by :data:`MIN_RAY_DROP` (a far but finite point along its heading).
+    """
+    fwd, height, pitch, yaw, f = rig
+    W, H = image_size
+    h = poses[..., 2]
+    cy, sy = np.cos(h + yaw), np.sin(h + yaw)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    a, b = (pix[..., 0] - W / 2.0) / f, (pix[..., 1] - H / 2.0) / f
+    along = cp - b * sp                                        # the ray's horizontal part along the axis
+    s = height / np.maximum(b * cp + sp, MIN_RAY_DROP)
+    x = poses[..., 0] + fwd * np.cos(h) + s * (cy * along + sy * a)
+    y = poses[..., 1] + fwd * np.sin(h) + s * (sy * along - cy * a)
+    return np.stack([x, y], axis=-1)
+
+
+def ego_cameras(poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intrinsics ``K`` (3, 3) and per-frame world-to-camera ``R`` (..., 3, 3), ``t`` (..., 3) of
+    the camera on ego ``poses`` (..., 3) with ``rig`` (5,)."""
+    fwd, height, pitch, yaw, f = rig
+    h = poses[..., 2]
+    R = look_rotation(h + yaw, np.full(h.shape, pitch))
+    centre = np.stack([poses[..., 0] + fwd * np.cos(h), poses[..., 1] + fwd * np.sin(h),
+                       np.full(h.shape, height)], axis=-1)
+    t = -np.einsum("...ij,...j->...i", R, centre)
+    W, H = image_size
+    K = np.array([[f, 0.0, W / 2.0], [0.0, f, H / 2.0], [0.0, 0.0, 1.0]])
+    return K, R, t
+
+
+def finite_boxes(box: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """``box`` (..., 4) px with non-finite values set to 0 and everything clipped near the image:
+    x in [-W, 2W], y in [-H, 2H], w in [0, 3W], h in [0, 3H] (in place; returned)."""
+    W, H = image_size
+    box[~np.isfinite(box)] = 0.0
+    np.clip(box, [-W, -H, 0, 0], [2 * W, 2 * H, 3 * W, 3 * H], out=box)
+    return box
+
+
+def typical_boxes(xy: np.ndarray, heading: np.ndarray, types: np.ndarray, K: np.ndarray, R: np.ndarray,
+                  t: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """Boxes (B, L, 4) px of typical-size agents (:data:`TYPICAL_SIZE` by ``types`` (B,)) at
+    ``xy`` (B, L, 2) m with ``heading`` (B, L) rad, seen by per-frame cameras ``R`` (B, L, 3, 3),
+    ``t`` (B, L, 3) with intrinsics ``K`` (3, 3); a box with a corner behind the near plane is 0,
+    all are clipped near the image (:func:`finite_boxes`)."""
+    size = np.array([TYPICAL_SIZE.get(k, TYPICAL_SIZE["pedestrian"]) for k in types], np.float64).reshape(-1, 3)
+    corners = box_corners(xy[..., 0], xy[..., 1], heading, size[:, None, 0], size[:, None, 1], size[:, None, 2])
+    cam = np.einsum("blij,blpj->blpi", R, corners) + t[:, :, None, :]          # (B, L, 8, 3)
+    z = cam[..., 2]
+    behind = (z <= NEAR_PLANE_M).any(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * cam[..., 0] / z + K[0, 2]
+        v = K[1, 1] * cam[..., 1] / z + K[1, 2]
+    box = np.stack([u.min(-1), v.min(-1), u.max(-1) - u.min(-1), v.max(-1) - v.min(-1)], axis=-1)
+    box[behind] = np.nan
+    return finite_boxes(box, image_size)
+
+
+# --- the pairs ----------------------------------------------------------------------------------
+
+#: How much nearer the camera a typical box's foot lies than its footprint centre, m, by agent
+#: type: the bottom edge of a box's image is its nearest corner, whose lead over the centre along
+#: the line of sight, ``(L |cos a| + W |sin a|) / 2``, averages ``(L + W) / pi`` over headings.
+FOOT_REACH = {kind: (size[0] + size[1]) / math.pi for kind, size in TYPICAL_SIZE.items()}
+
+
+@dataclass
+class _Pairs:
+    """(ground point, box foot) pairs of several windows, sorted by window.
+
+    Attributes:
+        ground: (P, 2) m.  pix: (P, 2) px.  reach: (P,) m, :data:`FOOT_REACH` of the agent's type.
+        window: (P,) int, the window (row of the batch).  frame: (P,) int, the observed frame.
+    """
+
+    ground: np.ndarray
+    pix: np.ndarray
+    reach: np.ndarray
+    window: np.ndarray
+    frame: np.ndarray
+
+
+def _flat_pairs(sensor: np.ndarray, box: np.ndarray, keep: np.ndarray, types: np.ndarray, step: int) -> _Pairs:
+    """Pairs of tracks ``sensor`` (B, N, T, 2) m and ``box`` (B, N, T, 4) px of agents of
+    ``types`` (B, N) on every ``step``-th frame where ``keep`` (B, N) holds and both are finite."""
+    s = sensor[:, :, ::step].astype(np.float64)
+    p = box_feet(box[:, :, ::step].astype(np.float64))
+    frames = np.arange(0, sensor.shape[2], step)
+    ok = keep[:, :, None] & np.isfinite(s).all(-1) & np.isfinite(p).all(-1)       # (B, N, T')
+    b, a, k = np.nonzero(ok)
+    reach = np.array([FOOT_REACH.get(t, FOOT_REACH["pedestrian"]) for t in np.asarray(types).ravel()])
+    return _Pairs(s[ok], p[ok], reach.reshape(np.shape(types))[b, a] if b.size else np.zeros(0), b, frames[k])
+
+
+def _cat_pairs(*parts: _Pairs) -> _Pairs:
+    order = np.argsort(np.concatenate([q.window for q in parts]), kind="stable")
+    return _Pairs(*(np.concatenate([getattr(q, n) for q in parts])[order]
+                    for n in ("ground", "pix", "reach", "window", "frame")))
+
+
+def foot_residuals(pix: np.ndarray, ground: np.ndarray, reach: np.ndarray, poses: np.ndarray, rig: np.ndarray,
+                   image_size: tuple[int, int]) -> np.ndarray:
+    """(P, 2) m: where box feet ``pix`` (P, 2) px meet the ground (:func:`backproject_feet`) from
+    ego ``poses`` (P, 3), less where they should: the sensor positions ``ground`` (P, 2) m moved
+    ``reach`` (P,) m towards the camera (the nearest edge of the agent's box)."""
+    h = poses[..., 2]
+    sight = ground - (poses[..., :2] + rig[0] * np.stack([np.cos(h), np.sin(h)], axis=-1))
+    dist = np.maximum(np.linalg.norm(sight, axis=-1), 1.0)
+    return backproject_feet(pix, poses, rig, image_size) - (ground - (reach / dist)[..., None] * sight)
+
+
+def _soft_l1(r: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The soft-L1 cost ``sum 2 (sqrt(1 + r^2) - 1)`` of residuals along ``axis`` (scale 1)."""
+    return np.sum(2.0 * (np.sqrt(1.0 + r * r) - 1.0), axis=axis)
+
+
+def _check_positive_int(name: str, v: object, lo: int) -> None:
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= lo):
+        raise TypeError(f"{name}: expected an integer >= {lo}, got {v!r}")
+
+
+def _check_positive_float(name: str, v: object) -> None:
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+        raise TypeError(f"{name}: expected a finite number > 0, got {v!r}")
+
+
+def check_ego_inputs(inputs: Inputs, who: str = "EgoPinhole") -> None:
+    """Refuse, in one line (ValueError), inputs without the ego signals or with misshapen ones."""
+    B, T, Tp = len(inputs), inputs.target_sensor.shape[1], int(inputs.horizon)
+    for name, cols, n in (("ego_sensor", 2, T), ("ego_odometry", 2, T), ("ego_plan", 3, Tp)):
+        v = getattr(inputs, name)
+        if v is None:
+            raise ValueError(f"{who} needs the ego inputs of a moving-camera task (inputs.{name} is None)")
+        if np.shape(v) != (B, n, cols):
+            raise ValueError(f"{who}: inputs.{name}: expected shape ({B}, {n}, {cols}), got {tuple(np.shape(v))}")
+
+
+class EgoPinhole:
+    """Pinhole camera on the moving ego: mount and focal length learned, ego poses from its signals.
+
+    Args:
+        calib_windows: training windows pooled in the rig fit (a seeded choice).
+        smooth_degree: degree of the polynomial fitted to the target's observed sensor track.
+        velocity_window: frames at the end of the smoothed track used for the velocity.
+        frame_step: pairs are taken every ``frame_step`` frames.
+        min_pairs: context pairs a window needs for its pose correction to be refined.
+        ground_scale_m: m, the scale of the soft-L1 loss on the pairs' residuals, which are taken on
+            the ground, where the sensor noise lives: the box foot's ray meets the ground this far
+            from the sensor position (about the sensors' error).
+        pose_sigma_m: m, the prior's standard deviation of a window's ego position correction.
+        heading_sigma_deg: degrees, that of its heading correction (where the ego travels at
+            least ``min_travel_m``; a shorter path leaves the heading to a grid search, no prior).
+        min_travel_m: m of dead-reckoned travel over the observation below which the GPS is not
+            trusted for the heading (such windows are also left out of the rig fit).
+        n_focal: focal lengths on the coarse initial grid (log-spaced over the bounds).
+        seed: the choice of training windows.
+    """
+
+    def __init__(self, calib_windows: int = 200, smooth_degree: int = 2, velocity_window: int = 30,
+                 frame_step: int = 4, min_pairs: int = 8, ground_scale_m: float = 2.0, pose_sigma_m: float = 2.0,
+                 heading_sigma_deg: float = 3.0, min_travel_m: float = 5.0, n_focal: int = 8, seed: int = 0) -> None:
+        for name, v, lo in (("calib_windows", calib_windows, 1), ("smooth_degree", smooth_degree, 0),
+                            ("velocity_window", velocity_window, 2), ("frame_step", frame_step, 1),
+                            ("min_pairs", min_pairs, 1), ("n_focal", n_focal, 2)):
+            _check_positive_int(name, v, lo)
+        for name, v in (("ground_scale_m", ground_scale_m), ("pose_sigma_m", pose_sigma_m),
+                        ("heading_sigma_deg", heading_sigma_deg), ("min_travel_m", min_travel_m)):
+            _check_positive_float(name, v)
+        if not (isinstance(seed, int) and not isinstance(seed, bool)):
+            raise TypeError(f"seed: expected an integer, got {seed!r}")
+        self.calib_windows = calib_windows
+        self.smooth_degree = smooth_degree
+        self.velocity_window = velocity_window
+        self.frame_step = frame_step
+        self.min_pairs = min_pairs
+        self.ground_scale_m = float(ground_scale_m)
+        self.pose_sigma_m = float(pose_sigma_m)
+        self.heading_sigma_rad = math.radians(heading_sigma_deg)
+        self.min_travel_m = float(min_travel_m)
+        self.n_focal = n_focal
+        self.seed = seed
+        self.rig: EgoRig | None = None
+        #: Median ground residual (m) of the rig fit over its pairs (a diagnostic).
+        self.fit_residual_m: float | None = None
+
+    # -- fit --
+
+    def _prior_scale(self) -> np.ndarray:
+        return np.array([self.pose_sigma_m, self.pose_sigma_m, self.heading_sigma_rad])
+
+    def _joint_residuals(self, params: np.ndarray, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray | None,
+                         size: tuple[int, int], with_corrections: bool) -> np.ndarray:
+        """Residuals of the rig fit: ground points (2P,) in ``ground_scale_m`` units, then the
+        corrections' prior (3n,), where ``params`` = rig (5,) + corrections (3n,)."""
+        rig = params[:5]
+        if with_corrections:
+            corr = params[5:].reshape(-1, 3)
+            pose = correct_poses(pose, pivot[pairs.window], corr[pairs.window])
+        r = (foot_residuals(pairs.pix, pairs.ground, pairs.reach, pose, rig, size) / self.ground_scale_m).ravel()
+        if not with_corrections:
+            return r
+        return np.concatenate([r, (corr / self._prior_scale()).ravel()])
+
+    def _mount_residuals(self, mount: np.ndarray, focal_px: float, pairs: _Pairs, pose: np.ndarray,
+                         size: tuple[int, int]) -> np.ndarray:
+        """The rig fit's ground residuals (2P,) for the mount (4,) at a fixed focal length, without
+        pose corrections."""
+        return self._joint_residuals(np.append(mount, focal_px), pairs, pose, None, size, False)
+
+    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
+        """Learn the rig (mount and focal length) from a seeded choice of training windows."""
+        inp = train.inputs
+        check_ego_inputs(inp)
+        if len(train) == 0:
+            raise ValueError("EgoPinhole: no training window to fit the rig")
+        poses, travel = ego_world_poses(inp.ego_sensor, inp.ego_odometry, inp.dt)
+        moving = np.flatnonzero(travel >= self.min_travel_m)
+        pool = moving if moving.size else np.arange(len(train))
+        rng = np.random.default_rng(self.seed)
+        idx = np.sort(rng.choice(pool, min(self.calib_windows, pool.size), replace=False))
+        k = self.frame_step
+        ctx = _flat_pairs(inp.context_sensor[idx], inp.context_box[idx], inp.context_mask[idx],
+                          inp.context_type[idx], k)
+        tgt = _flat_pairs(inp.target_sensor[idx, None], train.truth.box_obs[idx, None],
+                          np.ones((idx.size, 1), bool), inp.target_type[idx, None], k)
+        pairs = _cat_pairs(ctx, tgt)
+        if len(pairs.window) < 8:
+            raise ValueError(f"EgoPinhole: the {idx.size} chosen training windows give {len(pairs.window)} "
+                             "(sensor, box) pairs, too few to fit the rig")
+        pose = poses[idx][pairs.window, pairs.frame]                                   # (P, 3)
+        pivot = poses[idx, :, :2].mean(axis=1)                                         # (n, 2)
+        size = inp.image_size
+        lo, hi = (np.array(v) for v in zip(*RIG_BOUNDS))
+        # Stage 1: mount only (no corrections), for each focal length of a coarse grid.
+        best = None
+        for f in np.geomspace(lo[4], hi[4], self.n_focal):
+            res = least_squares(self._mount_residuals, np.array(RIG_START[:4]), args=(float(f), pairs, pose, size),
+                                bounds=(lo[:4], hi[:4]), loss="soft_l1", max_nfev=40)
+            if best is None or res.cost < best[0]:
+                best = (res.cost, np.append(res.x, f))
+        # Stage 2: rig and per-window corrections jointly (a sparse Jacobian).
+        n = idx.size
+        x0 = np.concatenate([best[1], np.zeros(3 * n)])
+        cb = np.tile(CORRECTION_BOUND, n)
+        sparsity = self._sparsity(pairs.window, n)
+        res = least_squares(self._joint_residuals, x0, args=(pairs, pose, pivot, size, True),
+                            bounds=(np.concatenate([lo, -cb]), np.concatenate([hi, cb])), loss="soft_l1",
+                            jac_sparsity=sparsity, x_scale="jac", max_nfev=100)
+        x = res.x if np.isfinite(res.x).all() else x0
+        self.rig = EgoRig(*(float(v) for v in x[:5]))
+        corr = x[5:].reshape(-1, 3)
+        r = foot_residuals(pairs.pix, pairs.ground, pairs.reach,
+                           correct_poses(pose, pivot[pairs.window], corr[pairs.window]), x[:5], size)
+        self.fit_residual_m = float(np.median(np.linalg.norm(r, axis=1)))
+
+    @staticmethod
+    def _sparsity(window: np.ndarray, n: int) -> coo_matrix:
+        """The Jacobian's pattern: foot rows depend on the rig and their window's correction,
+        prior rows on their own correction parameter."""
+        P = window.size
+        rows = np.repeat(np.arange(2 * P), 8)
+        cols = np.concatenate([np.arange(5)[None, :].repeat(P, 0), 5 + 3 * window[:, None] + np.arange(3)], axis=1)
+        cols = np.repeat(cols, 2, axis=0).ravel()
+        prior = np.arange(3 * n)
+        return coo_matrix((np.ones(rows.size + prior.size), (np.concatenate([rows, 2 * P + prior]),
+                                                              np.concatenate([cols, 5 + prior]))),
+                          shape=(2 * P + 3 * n, 5 + 3 * n))
+
+    # -- predict --
+
+    def _window_residuals(self, corr: np.ndarray, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray,
+                          rig: np.ndarray, size: tuple[int, int], scale: np.ndarray) -> np.ndarray:
+        """One window's residuals: ground points (2P,) in ``ground_scale_m`` units, then the prior
+        ``corr / scale`` (3,) (``scale`` inf where no prior)."""
+        r = foot_residuals(pairs.pix, pairs.ground, pairs.reach, correct_poses(pose, pivot, corr), rig, size)
+        return np.concatenate([(r / self.ground_scale_m).ravel(), corr / scale])
+
+    def _heading_start(self, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray, rig: np.ndarray,
+                       size: tuple[int, int]) -> np.ndarray:
+        """The correction (3,) on a heading grid with the lowest soft-L1 ground cost (vectorised)."""
+        corr = np.zeros((HEADING_GRID, 1, 3))
+        corr[:, 0, 2] = np.linspace(-np.pi, np.pi, HEADING_GRID, endpoint=False)
+        r = foot_residuals(pairs.pix[None], pairs.ground[None], pairs.reach[None],
+                           correct_poses(pose[None], pivot, corr), rig, size)
+        cost = _soft_l1((r / self.ground_scale_m).reshape(HEADING_GRID, -1))
+        return corr[int(np.argmin(cost)), 0]
+
+    def refine_corrections(self, inputs: Inputs, poses: np.ndarray, pivot: np.ndarray,
+                           travel: np.ndarray) -> np.ndarray:
+        """Per-window pose corrections (B, 3) ``(dx, dy, dheading)`` from the context pairs
+        (zero where a window has fewer than ``min_pairs``); ``poses`` (B, T, 3) observed ego
+        poses, ``pivot`` (B, 2) their mean position, ``travel`` (B,) m."""
+        rig = self.rig.as_array()
+        size = inputs.image_size
+        pairs = _flat_pairs(inputs.context_sensor, inputs.context_box, inputs.context_mask, inputs.context_type,
+                            self.frame_step)
+        bounds = np.searchsorted(pairs.window, np.arange(len(inputs) + 1))
+        out = np.zeros((len(inputs), 3))
+        cb = np.array(CORRECTION_BOUND)
+        for b in range(len(inputs)):
+            lo, hi = int(bounds[b]), int(bounds[b + 1])
+            if hi - lo < self.min_pairs:
+                continue
+            own = _Pairs(pairs.ground[lo:hi], pairs.pix[lo:hi], pairs.reach[lo:hi], pairs.window[lo:hi],
+                         pairs.frame[lo:hi])
+            pose = poses[b, own.frame]
+            scale = self._prior_scale()
+            x0 = np.zeros(3)
+            if travel[b] < self.min_travel_m:
+                scale[2] = np.inf
+                x0 = self._heading_start(own, pose, pivot[b], rig, size)
+            res = least_squares(self._window_residuals, x0, args=(own, pose, pivot[b], rig, size, scale),
+                                bounds=(-cb, cb), loss="soft_l1", max_nfev=30)
+            if np.isfinite(res.x).all():
+                out[b] = res.x
+        return out
+
+    def predict(self, inputs: Inputs) -> Prediction:
+        """Boxes of the targets through the estimated per-frame cameras (observed, then planned)."""
+        if self.rig is None:
+            raise RuntimeError("EgoPinhole: predict() before fit()")
+        check_ego_inputs(inputs)
+        T, Tp, dt = inputs.target_sensor.shape[1], int(inputs.horizon), inputs.dt
+        poses, travel = ego_world_poses(inputs.ego_sensor, inputs.ego_odometry, dt)
+        pivot = poses[..., :2].mean(axis=1)
+        corr = self.refine_corrections(inputs, poses, pivot, travel)
+        path = np.concatenate([poses, compose_plan(poses[:, -1], inputs.ego_plan)], axis=1)   # (B, T + Tp, 3)
+        path = correct_poses(path, pivot[:, None], corr[:, None])
+        world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
+        v = linear_velocity(world, dt, self.velocity_window)
+        future = extrapolate(world[:, -1], v, Tp, dt)
+        vel_obs = np.gradient(world, dt, axis=1)
+        heading = np.concatenate([np.arctan2(vel_obs[..., 1], vel_obs[..., 0]),
+                                  np.repeat(np.arctan2(v[:, 1:], v[:, :1]), Tp, axis=1)], axis=1)
+        K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size)
+        box = typical_boxes(np.concatenate([world, future], axis=1), heading, inputs.target_type, K, R, t,
+                            inputs.image_size)
+        return Prediction(denoised_box=box[:, :T], future_box=box[:, T:], denoised_world=world)

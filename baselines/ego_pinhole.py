@@ -43,6 +43,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
 from oostraj_bench.camera import NEAR_PLANE_M, box_corners, box_feet, look_rotation
+from oostraj_bench.metrics import mse_d, paper_mse
 from oostraj_bench.protocol import Prediction
 from oostraj_bench.windows import Inputs, WindowSet
 
@@ -164,6 +165,26 @@ def compose_plan(last: np.ndarray, plan: np.ndarray) -> np.ndarray:
     fwd, left = plan[..., 0], plan[..., 1]
     return np.stack([last[:, None, 0] + c * fwd - s * left, last[:, None, 1] + s * fwd + c * left,
                      last[:, None, 2] + plan[..., 2]], axis=-1)
+
+
+def retime_plan(plan: np.ndarray, speed: np.ndarray, dt: float) -> np.ndarray:
+    """The plan's path (B, T_pred, 3) driven at the constant ``speed`` (B,) m/s instead of its own
+    speed profile: pose ``k`` is where the path is ``speed * (k + 1) * dt`` metres long
+    (interpolated along it; past its end, straight on along its last direction)."""
+    plan = np.asarray(plan, np.float64)
+    B, Tp, _ = plan.shape
+    pts = np.concatenate([np.zeros((B, 1, 3)), plan], axis=1)                        # (B, Tp + 1, 3)
+    seg = np.linalg.norm(np.diff(pts[..., :2], axis=1), axis=-1)
+    s = np.concatenate([np.zeros((B, 1)), np.cumsum(seg, axis=1)], axis=1)           # (B, Tp + 1)
+    want = np.maximum(np.asarray(speed, np.float64), 0.0)[:, None] * dt * np.arange(1, Tp + 1)[None, :]
+    j = np.clip(np.sum(s[:, None, :] <= want[..., None], axis=-1) - 1, 0, Tp - 1)   # segment of each pose
+    rows = np.arange(B)[:, None]
+    s0, s1 = s[rows, j], s[rows, j + 1]
+    w = np.where(s1 > s0, (want - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0)       # > 1 past the end
+    w = np.where(s1 > s0, w, 0.0)
+    out = pts[rows, j] + w[..., None] * (pts[rows, j + 1] - pts[rows, j])
+    out[..., 2] = np.where(w > 1, pts[rows, j + 1, 2], out[..., 2])                  # heading held straight on
+    return out
 
 
 def correct_poses(poses: np.ndarray, pivot: np.ndarray, correction: np.ndarray) -> np.ndarray:
@@ -347,6 +368,13 @@ def check_ego_inputs(inputs: Inputs, who: str = "EgoPinhole") -> None:
             raise ValueError(f"{who}: inputs.{name}: expected shape ({B}, {n}, {cols}), got {tuple(np.shape(v))}")
 
 
+#: How :class:`EgoPinhole`'s future follows the ego's plan.
+PLAN_TIMINGS = ("auto", "plan", "hold")
+
+#: Training windows on which ``plan_timing = "auto"`` compares the timings.
+TIMING_WINDOWS = 300
+
+
 class EgoPinhole:
     """Pinhole camera on the moving ego: mount and focal length learned, ego poses from its signals.
 
@@ -365,12 +393,17 @@ class EgoPinhole:
         min_travel_m: m of dead-reckoned travel over the observation below which the GPS is not
             trusted for the heading (such windows are also left out of the rig fit).
         n_focal: focal lengths on the coarse initial grid (log-spaced over the bounds).
+        plan_timing: how the future follows the plan: ``plan`` (its own traffic-free speed
+            profile), ``hold`` (its path driven at the speed measured at the end of the
+            observation, :func:`retime_plan`) or ``auto`` (whichever gives the lower SUM on a
+            seeded choice of training windows).
         seed: the choice of training windows.
     """
 
     def __init__(self, calib_windows: int = 200, smooth_degree: int = 2, velocity_window: int = 30,
                  frame_step: int = 4, min_pairs: int = 8, ground_scale_m: float = 2.0, pose_sigma_m: float = 2.0,
-                 heading_sigma_deg: float = 3.0, min_travel_m: float = 5.0, n_focal: int = 8, seed: int = 0) -> None:
+                 heading_sigma_deg: float = 3.0, min_travel_m: float = 5.0, n_focal: int = 8,
+                 plan_timing: str = "auto", seed: int = 0) -> None:
         for name, v, lo in (("calib_windows", calib_windows, 1), ("smooth_degree", smooth_degree, 0),
                             ("velocity_window", velocity_window, 2), ("frame_step", frame_step, 1),
                             ("min_pairs", min_pairs, 1), ("n_focal", n_focal, 2)):
@@ -380,6 +413,13 @@ class EgoPinhole:
             _check_positive_float(name, v)
         if not (isinstance(seed, int) and not isinstance(seed, bool)):
             raise TypeError(f"seed: expected an integer, got {seed!r}")
+        if plan_timing not in PLAN_TIMINGS:
+            raise TypeError(f"plan_timing: expected one of {PLAN_TIMINGS}, got {plan_timing!r}")
+        self.plan_timing = plan_timing
+        #: The timing used by ``predict`` ("plan" or "hold"; ``auto`` chooses it in ``fit``).
+        self.timing: str = "plan" if plan_timing == "auto" else plan_timing
+        #: Training SUM of each timing where ``auto`` chose (a diagnostic).
+        self.timing_sums: dict[str, float] = {}
         self.calib_windows = calib_windows
         self.smooth_degree = smooth_degree
         self.velocity_window = velocity_window
@@ -464,6 +504,16 @@ class EgoPinhole:
         r = foot_residuals(pairs.pix, pairs.ground, pairs.reach,
                            correct_poses(pose, pivot[pairs.window], corr[pairs.window]), x[:5], size)
         self.fit_residual_m = float(np.median(np.linalg.norm(r, axis=1)))
+        if self.plan_timing == "auto":
+            pick = np.sort(rng.choice(len(train), min(TIMING_WINDOWS, len(train)), replace=False))
+            sub = train.subset(pick)
+            for timing in ("plan", "hold"):
+                pred = self._predict(sub.inputs, timing)
+                box = np.concatenate([pred.denoised_box, pred.future_box], axis=1)
+                true = np.concatenate([sub.truth.box_obs, sub.truth.box_future], axis=1).astype(np.float64)
+                self.timing_sums[timing] = float(np.mean(mse_d(pred.denoised_box, sub.truth.box_obs)
+                                                         + paper_mse(box, true)))
+            self.timing = min(("plan", "hold"), key=lambda k: (self.timing_sums[k], k != "plan"))
 
     @staticmethod
     def _sparsity(window: np.ndarray, n: int) -> coo_matrix:
@@ -532,11 +582,19 @@ class EgoPinhole:
         if self.rig is None:
             raise RuntimeError("EgoPinhole: predict() before fit()")
         check_ego_inputs(inputs)
+        return self._predict(inputs, self.timing)
+
+    def _predict(self, inputs: Inputs, timing: str) -> Prediction:
+        """:meth:`predict` with the future following the plan's ``timing`` ("plan" or "hold")."""
         T, Tp, dt = inputs.target_sensor.shape[1], int(inputs.horizon), inputs.dt
         poses, travel = ego_world_poses(inputs.ego_sensor, inputs.ego_odometry, dt)
         pivot = poses[..., :2].mean(axis=1)
         corr = self.refine_corrections(inputs, poses, pivot, travel)
-        path = np.concatenate([poses, compose_plan(poses[:, -1], inputs.ego_plan)], axis=1)   # (B, T + Tp, 3)
+        plan = inputs.ego_plan
+        if timing == "hold":
+            speed = np.nanmean(np.asarray(inputs.ego_odometry[:, -5:, 0], np.float64), axis=1)
+            plan = retime_plan(plan, np.nan_to_num(speed), dt)
+        path = np.concatenate([poses, compose_plan(poses[:, -1], plan)], axis=1)   # (B, T + Tp, 3)
         path = correct_poses(path, pivot[:, None], corr[:, None])
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, dt, self.velocity_window)

@@ -11,7 +11,7 @@
    same MSE. Target: >= 0.5.
 3. Full scoring of 100,000 windows (every metric, strata, 1,000 scene-bootstrap resamples).
 4. highway-env generation against bare highway-env stepping of the same road (target >= 0.8), on
-   the mini task's road and on a v2-shaped one (5 lanes, denser, a lane-keeping ego, trucks).
+   the v1 mini task's road and on the v2 mini's (5 lanes, denser, a lane-keeping ego, trucks, ego inputs).
 5. The Ray backend with 2 workers against 1 worker on 12 scenes, Ray start-up included (target >= 1.6x).
 6. Peak memory of generating 4x more scenes (target: within 10% of the smaller run).
 
@@ -134,25 +134,16 @@ def bench_scoring(n: int = 100_000, T: int = 100, n_scenes: int = 200) -> dict[s
     return {"windows": n, "scenes": n_scenes, "score_s": time.perf_counter() - t0}
 
 
-#: The v2-shaped highway road of the benchmark: ``[highway]`` keys over the mini task's.
-HIGHWAY_V2_ROAD = {"lanes_count": 5, "vehicles_count": 50, "vehicles_density": 1.5, "ego_lane": 2,
-                   "ego_lane_change": False, "truck_fraction": 0.2}
-
-
-def bench_highway(n_scenes: int = 2, road: dict | None = None) -> dict[str, float]:
-    """Bare stepping against generation of ``n_scenes`` mini-task highway scenes, the ``[highway]``
-    keys ``road`` set over the mini task's (seconds, and their ratio)."""
-    import dataclasses
-
+def bench_highway(n_scenes: int = 2, task: str = "synth-highway-ego-mini") -> dict[str, float]:
+    """Bare stepping against generation of ``n_scenes`` scenes of the highway ``task`` (its road,
+    camera, ego inputs and noise): seconds, and their ratio."""
     from generators.highway import record_highway, step_bare_highway
     from generators.pipeline import parse_config, scene_seed, scene_tables
     from oostraj_bench.schema import table_from_columns
     from oostraj_bench.storage import parquet_bytes
     from oostraj_bench.tasks import default_registry, read_task_config
 
-    cfg = parse_config(read_task_config(default_registry().get("synth-highway-ego-mini")))
-    if road:
-        cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.highway, **road))
+    cfg = parse_config(read_task_config(default_registry().get(task)))
     bare = gen = 0.0
     for i in range(n_scenes):
         seed = scene_seed(cfg.task.seed, i)
@@ -232,8 +223,9 @@ def main() -> None:
     h = bench_highway()
     print(f"highway     {h['scenes']} scenes: bare highway-env stepping {h['bare_s']:.2f} s, generation {h['generate_s']:.2f} s, "
           f"ratio = {h['ratio']:.2f}  (target >= 0.8)")
-    h = bench_highway(road=HIGHWAY_V2_ROAD)
-    print(f"highway v2  {h['scenes']} scenes, 5 lanes, trucks: bare highway-env stepping {h['bare_s']:.2f} s, generation "
+    h = bench_highway(task="synth-highway-ego-v2-mini")
+    print(f"highway v2  {h['scenes']} synth-highway-ego-v2-mini scenes (5 lanes, trucks, ego inputs): bare highway-env "
+          f"stepping {h['bare_s']:.2f} s, generation "
           f"{h['generate_s']:.2f} s, ratio = {h['ratio']:.2f}  (target >= 0.8)")
     r = bench_ray()
     print(f"ray         {r['scenes']} mini scenes: 1 worker {r['one_s']:.1f} s, 2 workers {r['two_s']:.1f} s, "

@@ -30,7 +30,7 @@ import numpy as np
 from oostraj_bench.config import require
 from oostraj_bench.errors import GenerationError
 
-from generators.recorded import RecordedTracks
+from generators.recorded import RecordedTracks, carrier_stopped_fraction
 from generators.sumo_grid import MIN_STEP_S
 
 #: highway-env's lane width (``AbstractLane.DEFAULT_WIDTH``, m): the widest truck that fits a lane.
@@ -55,7 +55,10 @@ class HighwayConfig:
     distance along the road and speed. ``ego_lane_change``: False keeps the ego in its lane (IDM
     only, no MOBIL). ``truck_fraction``: the share of the other vehicles (never the ego) that are
     trucks of ``truck_length_m`` x ``truck_width_m`` x ``truck_height_m`` with IDM target speed
-    ``truck_speed_mps``. The defaults are the v1 road.
+    ``truck_speed_mps``. ``ego_max_stopped``: the largest fraction of the recorded frames the ego
+    may spend stopped (< 0.5 m/s: highway-env's crashed vehicles stand still for good); a scene
+    whose ego stops longer is simulated again from another seed derived from the scene's, at most
+    :data:`MAX_EGO_REDRAWS` times, then refused (1: any road is kept). The defaults are the v1 road.
     """
 
     lanes_count: int = 4
@@ -72,6 +75,7 @@ class HighwayConfig:
     truck_width_m: float = 2.5
     truck_height_m: float = 3.5
     truck_speed_mps: float = 23.0
+    ego_max_stopped: float = 1.0
 
     def __post_init__(self) -> None:
         w = "highway"
@@ -93,6 +97,9 @@ class HighwayConfig:
         require(self.truck_height_m > 0, f"{w}.truck_height_m", "a height > 0 m", self.truck_height_m)
         require(0 < self.truck_speed_mps <= SPEED_LIMIT_MPS, f"{w}.truck_speed_mps",
                 f"a speed in (0, {SPEED_LIMIT_MPS:g}] m/s (highway-env's speed limit)", self.truck_speed_mps)
+        m = self.ego_max_stopped
+        require(isinstance(m, (int, float)) and not isinstance(m, bool) and 0 < m <= 1, f"{w}.ego_max_stopped",
+                "a fraction in (0, 1] (1: any road is kept)", m)
 
     @property
     def n_frames(self) -> int:
@@ -285,8 +292,31 @@ def record_highway(cfg: HighwayConfig, seed: int) -> tuple[RecordedTracks, int]:
 def record_scene(cfg: HighwayConfig, seed: int, scene_id: str) -> RecordedTracks:
     """The highway-env source's scene (:mod:`generators.sources`): :func:`record_highway`'s tracks,
     whose ``carrier`` names the ego (``scene_id`` is not needed: nothing is written to disk)."""
-    rec, _ = record_highway(cfg, seed)
-    return rec
+    if cfg.ego_max_stopped >= 1.0:
+        rec, _ = record_highway(cfg, seed)
+        return rec
+    least = 1.0
+    for k in range(MAX_EGO_REDRAWS):
+        rec, _ = record_highway(cfg, redraw_seed(seed, k))
+        stopped = carrier_stopped_fraction(rec, cfg.step_s)
+        if stopped <= cfg.ego_max_stopped:
+            return rec
+        least = min(least, stopped)
+    raise GenerationError(f"highway.ego_max_stopped: the ego stood still (crashed or jammed) in more than "
+                          f"{cfg.ego_max_stopped:g} of the frames on each of {MAX_EGO_REDRAWS} roads (seed {seed}; "
+                          f"the least: {least:.2f}); raise it or thin the traffic")
+
+
+#: Roads simulated for a scene before ``ego_max_stopped`` refuses it.
+MAX_EGO_REDRAWS = 8
+
+
+def redraw_seed(seed: int, k: int) -> int:
+    """The highway-env seed of a scene's ``k``-th road: ``seed`` itself for ``k = 0``, else one
+    drawn from ``SeedSequence([seed, 13, k])``."""
+    if k == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), 13, int(k)]).generate_state(1)[0] % (2**31 - 1))
 
 
 def step_bare_highway(cfg: HighwayConfig, seed: int) -> int:

@@ -62,3 +62,20 @@ class RecordedTracks:
     carrier: int = -1
     carrier_desired_speed: np.ndarray | None = None
     carrier_path_ahead: np.ndarray | None = None
+
+
+#: Speed (m/s) below which a carrier counts as stopped.
+STOPPED_MPS = 0.5
+
+
+def carrier_stopped_fraction(rec: RecordedTracks, step_s: float) -> float:
+    """The fraction of its recorded frames on which ``rec``'s carrier moves slower than
+    :data:`STOPPED_MPS` (speed from its positions ``step_s`` s apart; 0 without a carrier)."""
+    if rec.carrier < 0:
+        return 0.0
+    own = rec.row_agent == rec.carrier
+    x, y = rec.x[own], rec.y[own]
+    if len(x) < 2:
+        return 0.0
+    speed = np.hypot(np.gradient(x, step_s), np.gradient(y, step_s))
+    return float(np.mean(speed < STOPPED_MPS))

@@ -44,7 +44,7 @@ import numpy as np
 from oostraj_bench.config import require
 from oostraj_bench.errors import ConfigError, GenerationError
 
-from generators.recorded import RecordedTracks
+from generators.recorded import STOPPED_MPS, RecordedTracks, carrier_stopped_fraction  # noqa: F401
 from generators.workers import scene_temp_prefix
 
 __all__ = [
@@ -84,8 +84,7 @@ _CARRIER_STREAM = 7
 MAX_CARRIER_S = 3600.0
 #: Routes tried for the dedicated carrier before a scene is refused (``carrier_max_stopped``).
 MAX_CARRIER_ROUTES = 8
-#: Speed (m/s) below which the carrier counts as stopped.
-STOPPED_MPS = 0.5
+
 
 # ---------------------------------------------------------------------------------------------
 # Configuration
@@ -982,15 +981,3 @@ def record_scene(cfg: SumoGridConfig, seed: int, scene_id: str) -> RecordedTrack
                               f"{cfg.carrier_max_stopped:g} of the frames on each of its {MAX_CARRIER_ROUTES} routes "
                               f"(seed {seed}; the least: {worst:.2f}); raise it or thin the traffic")
 
-
-def carrier_stopped_fraction(rec: RecordedTracks, step_s: float) -> float:
-    """The fraction of its recorded frames on which ``rec``'s carrier moves slower than
-    :data:`STOPPED_MPS` (0 without a carrier)."""
-    if rec.carrier < 0:
-        return 0.0
-    own = rec.row_agent == rec.carrier
-    x, y = rec.x[own], rec.y[own]
-    if len(x) < 2:
-        return 0.0
-    speed = np.hypot(np.gradient(x, step_s), np.gradient(y, step_s))
-    return float(np.mean(speed < STOPPED_MPS))

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from baselines.ego_pinhole import (
+    retime_plan,
     FOOT_REACH,
     EgoPinhole,
     backproject_feet,
@@ -412,3 +413,39 @@ def test_the_truth_fits_the_foot_model(clean) -> None:
     assert np.median(np.linalg.norm(r, axis=-1)) < 0.05
     plain = np.linalg.norm(backproject_feet(feet, poses, RIG, (W, H)) - world, axis=-1)
     assert 0.1 < np.median(plain) < 0.5
+
+
+def test_retime_plan_drives_the_plans_path_at_a_held_speed() -> None:
+    k = np.arange(1, 41)
+    plan = np.stack([1.0 * k, 0.02 * k ** 2 / 40, 0.001 * k], axis=-1)[None]      # ~10 m/s, bending left
+    half = retime_plan(plan, np.array([5.0]), 0.1)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), plan[0, :, :2]]),
+                                                                  axis=0), axis=1))])
+    got = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.concatenate([np.zeros((1, 2)), half[0, :, :2]]),
+                                                                    axis=0), axis=1))])
+    np.testing.assert_allclose(got[1:], 0.5 * np.arange(1, 41), rtol=1e-3)       # 5 m/s along the path
+    assert half[0, -1, 0] == pytest.approx(np.interp(20.0, s, np.concatenate([[0.0], plan[0, :, 0]])), rel=1e-3)
+    far = retime_plan(plan, np.array([20.0]), 0.1)                               # past the plan's end: straight on
+    assert far[0, -1, 0] > plan[0, -1, 0] + 30.0 and np.isfinite(far).all()
+    np.testing.assert_array_equal(retime_plan(np.zeros((1, 40, 3)), np.array([5.0]), 0.1), 0.0)
+
+
+def test_auto_timing_picks_the_held_speed_where_the_plan_runs_ahead() -> None:
+    """A plan whose speed profile runs twice as fast as the ego drives: ``auto`` chooses ``hold``
+    on the training windows, and its future beats the plan's own timing."""
+    train, _ = make_windows(24, seed=1)
+    test, _ = make_windows(12, seed=2)
+
+    def hasty(ws: WindowSet) -> WindowSet:
+        speed = np.asarray(ws.inputs.ego_odometry[:, -5:, 0], np.float64).mean(axis=1)
+        return WindowSet(replace(ws.inputs, ego_plan=retime_plan(ws.inputs.ego_plan, 2 * speed, ws.inputs.dt)
+                                 .astype(np.float32)), ws.truth)
+    train, test = hasty(train), hasty(test)
+    auto = EgoPinhole(calib_windows=24)
+    auto.fit(train)
+    assert auto.timing == "hold" and auto.timing_sums["hold"] < auto.timing_sums["plan"]
+    as_planned = EgoPinhole(calib_windows=24, plan_timing="plan")
+    as_planned.fit(train)
+    assert _future_ade(auto, test) < 0.5 * _future_ade(as_planned, test)
+    with pytest.raises(TypeError, match=r"^plan_timing: expected one of"):
+        EgoPinhole(plan_timing="later")

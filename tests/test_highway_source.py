@@ -21,7 +21,7 @@ from generators.highway import (
 from generators import sources
 from generators.recorded import RecordedTracks
 from oostraj_bench.config import from_dict
-from oostraj_bench.errors import ConfigError
+from oostraj_bench.errors import ConfigError, GenerationError
 
 pytest.importorskip("highway_env")
 
@@ -243,3 +243,43 @@ def test_config_errors(values: dict, key: str) -> None:
     with pytest.raises(ConfigError, match=rf"^highway\.{key}: expected ") as exc:
         from_dict(HighwayConfig, values, "highway")
     assert "\n" not in str(exc.value)
+
+
+def test_a_road_whose_ego_stands_still_is_simulated_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``ego_max_stopped``: the first road is the scene's own seed (today's bytes); a road whose ego
+    stands still too long is redrawn from a derived seed; none good enough is one line naming the key."""
+    from generators import highway as hw
+    from generators.recorded import carrier_stopped_fraction
+
+    assert hw.redraw_seed(7, 0) == 7 and hw.redraw_seed(7, 1) != 7 and hw.redraw_seed(7, 1) == hw.redraw_seed(7, 1)
+    seen = []
+    real = hw.record_highway
+
+    def fake(cfg, seed):
+        seen.append(seed)
+        rec, ego = real(cfg, seed)
+        if len(seen) < 3:   # the first two roads: a crashed ego, standing still
+            own = rec.row_agent == ego
+            rec.x = np.where(own, rec.x[own][0], rec.x)
+            rec.y = np.where(own, rec.y[own][0], rec.y)
+        return rec, ego
+    monkeypatch.setattr(hw, "record_highway", fake)
+    cfg = hw.HighwayConfig(duration_s=3.0, warmup_s=1.0, ego_max_stopped=0.25)
+    rec = hw.record_scene(cfg, 7, "s0000")
+    assert seen == [hw.redraw_seed(7, k) for k in range(3)] and carrier_stopped_fraction(rec, 0.1) <= 0.25
+    seen.clear()
+    monkeypatch.setattr(hw, "record_highway", lambda c, s: _parked(real(c, s)))   # every road: parked
+    with pytest.raises(GenerationError, match=r"^highway\.ego_max_stopped: the ego stood still") as e:
+        hw.record_scene(cfg, 7, "s0000")
+    assert "\n" not in str(e.value)
+    for bad in (0.0, 1.5, True):
+        with pytest.raises(ConfigError, match=r"^highway\.ego_max_stopped: expected a fraction in \(0, 1\]"):
+            hw.HighwayConfig(ego_max_stopped=bad)
+
+
+def _parked(out):
+    rec, ego = out
+    own = rec.row_agent == ego
+    rec.x = np.where(own, 0.0, rec.x)
+    rec.y = np.where(own, 0.0, rec.y)
+    return rec, ego

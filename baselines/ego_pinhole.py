@@ -262,11 +262,19 @@ def ego_cameras(poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int]
 
 
 def finite_boxes(box: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
-    """``box`` (..., 4) px with non-finite values set to 0 and everything clipped near the image:
-    x in [-W, 2W], y in [-H, 2H], w in [0, 3W], h in [0, 3H] (in place; returned)."""
+    """``box`` (..., 4) px with non-finite values set to 0, then kept where a target can be (the
+    public rule of every task: a target's box centre lies in the extended image plane, x in
+    [-W, 2W], y in [-H, 2H]): the size clipped to [0, W] x [0, H] (a box larger than the image is
+    mostly outside it, and its corners near the camera plane are where the pose error is
+    largest), then the centre clipped to the extended plane (in place; returned)."""
     W, H = image_size
     box[~np.isfinite(box)] = 0.0
-    np.clip(box, [-W, -H, 0, 0], [2 * W, 2 * H, 3 * W, 3 * H], out=box)
+    centre = box[..., :2] + box[..., 2:] / 2
+    np.clip(box[..., 2], 0.0, W, out=box[..., 2])
+    np.clip(box[..., 3], 0.0, H, out=box[..., 3])
+    np.clip(centre[..., 0], -W, 2 * W, out=centre[..., 0])
+    np.clip(centre[..., 1], -H, 2 * H, out=centre[..., 1])
+    box[..., :2] = centre - box[..., 2:] / 2
     return box
 
 

@@ -449,3 +449,15 @@ def test_auto_timing_picks_the_held_speed_where_the_plan_runs_ahead() -> None:
     assert _future_ade(auto, test) < 0.5 * _future_ade(as_planned, test)
     with pytest.raises(TypeError, match=r"^plan_timing: expected one of"):
         EgoPinhole(plan_timing="later")
+
+
+def test_boxes_are_kept_where_a_target_can_be() -> None:
+    """A box larger than the image (a target beside the camera plane) is shrunk to the image's size
+    about its centre, and a centre outside the extended plane is pulled onto it."""
+    from baselines.ego_pinhole import finite_boxes
+
+    box = np.array([[100.0, 50.0, 4000.0, 100.0], [5000.0, -3000.0, 10.0, 20.0], [np.nan, 1.0, 2.0, 3.0]])
+    out = finite_boxes(box.copy(), (W, H))
+    assert out[0, 2] == W and out[0, 3] == 100.0 and out[0, 0] + W / 2 == pytest.approx(100.0 + 2000.0)
+    centre = out[1, :2] + out[1, 2:] / 2
+    assert centre[0] == 2 * W and centre[1] == -H and np.isfinite(out).all() and (out[2] == [0, 1, 2, 3]).all()

@@ -970,14 +970,14 @@ def record_scene(cfg: SumoGridConfig, seed: int, scene_id: str) -> RecordedTrack
     so that what a killed run leaves is swept by the next one), then :func:`record`."""
     with tempfile.TemporaryDirectory(prefix=scene_temp_prefix(scene_id)) as tmp:
         files = build_scenario(cfg, seed, Path(tmp))
-        worst = 0.0
+        least = 1.0
         for route in range(MAX_CARRIER_ROUTES if cfg.carrier_max_stopped < 1.0 else 1):
             rec = record(files, cfg, seed, route)
             stopped = carrier_stopped_fraction(rec, cfg.step_s)
             if stopped <= cfg.carrier_max_stopped:
                 return rec
-            worst = min(worst, stopped) if worst else stopped
+            least = min(least, stopped)
         raise GenerationError(f"sumo.carrier_max_stopped: the carrier was stopped in more than "
                               f"{cfg.carrier_max_stopped:g} of the frames on each of its {MAX_CARRIER_ROUTES} routes "
-                              f"(seed {seed}; the least: {worst:.2f}); raise it or thin the traffic")
+                              f"(seed {seed}; the least: {least:.2f}); raise it or thin the traffic")
 

@@ -293,6 +293,11 @@ def test_zero_modes_and_bad_mode_probabilities_are_refused(task) -> None:
         validate_prediction(_modes(task, 2, neg), inputs, "m")
     ok = validate_prediction(_modes(task, 2, np.tile(np.float32([0.3, 0.7]), (B, 1))), inputs, "m")
     assert ok.future_box.shape[1] == 2
+    # A K the board cannot show: minADE-6 is the column, and more modes would lower it for free.
+    with pytest.raises(ModelError, match=r"^m: prediction.future_box: K = 7 modes, but the board scores "
+                                         r"minADE-6/minFDE-6: return at most 6"):
+        validate_prediction(_modes(task, 7, np.full((B, 7), 1 / 7)), inputs, "m")
+    assert validate_prediction(_modes(task, 6, np.full((B, 6), 1 / 6)), inputs, "m").future_box.shape[1] == 6
 
 
 # --- 3. prediction files ---------------------------------------------------------------------
@@ -390,6 +395,14 @@ def test_parquet_list_columns_must_hold_numbers(task, data: Path, tmp_path: Path
     code, _, err = run(capsys, "score", "--task", TASK, "--data", str(data), "--predictions", str(f),
                        "--results", str(tmp_path / "r"), "--no-progress")
     one_line_error(code, err, f"{f}: column 'denoised_box': expected a list of numbers (floating or integer) per window")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_prediction_file_with_more_modes_than_the_board_shows(task, data: Path, tmp_path: Path, capsys) -> None:
+    f = _write(tmp_path / "k8.npz", _arrays(task, k=8))
+    code, _, err = run(capsys, "score", "--task", TASK, "--data", str(data), "--predictions", str(f),
+                       "--results", str(tmp_path / "r"), "--no-progress")
+    one_line_error(code, err, "prediction.future_box: K = 8 modes, but the board scores minADE-6/minFDE-6")
     assert not (tmp_path / "r").exists()
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from oostraj_bench.infra.atomic import save_figure_atomic
 from oostraj_bench.evaluation.bootstrap import Estimate, paired_cluster_bootstrap
 from oostraj_bench.evaluation.results import ResultRecord
+from oostraj_bench.evaluation.protocol import MAX_MODES
 from oostraj_bench.evaluation.scoring import HIGHER_IS_BETTER
 
 COLUMNS = (
@@ -39,9 +40,10 @@ COLUMNS = (
     ("iou_p", "IoU-P"),
 )
 
-#: The multi-modal columns (K modes per window: the best mode's errors, and the share of windows
+#: The multi-modal columns (at most MAX_MODES = 6 modes per window: the best mode's errors, and the share of windows
 #: whose every mode ends more than 64 px off), shown on a task's board where a record has them.
-MULTIMODAL_COLUMNS = (("min_ade_k", "minADE-K px"), ("min_fde_k", "minFDE-K px"), ("miss_rate", "miss rate"))
+MULTIMODAL_COLUMNS = (("min_ade_k", f"minADE-{MAX_MODES} px"), ("min_fde_k", f"minFDE-{MAX_MODES} px"),
+                      ("miss_rate", "miss rate"))
 
 
 def board_columns(rows: list["Row"]) -> tuple[tuple[str, str], ...]:

@@ -158,6 +158,12 @@ def _check_probabilities(prob: np.ndarray, spec: str) -> None:
                          f"({int(off.sum())} windows)")
 
 
+#: The K of the board's minADE-K, minFDE-K and miss rate: a prediction has at most this many modes.
+#: One with fewer counts as one that repeats a mode (the minimum over modes is the same), so every
+#: multi-modal row on a board is a minADE-6; more modes would buy a lower minimum for free.
+MAX_MODES = 6
+
+
 def validate_prediction(pred: Any, inputs: Inputs, spec: str) -> Prediction:
     """Check ``pred`` against the protocol for ``inputs``; return it with float64 arrays.
 
@@ -173,6 +179,9 @@ def validate_prediction(pred: Any, inputs: Inputs, spec: str) -> Prediction:
     fut = _check(fb, "future_box", (B, Tp, 4) if ndim != 4 else (B, None, Tp, 4), spec)
     if fut.ndim == 4 and fut.shape[1] < 1:
         raise ModelError(f"{spec}: prediction.future_box: expected K >= 1 modes in (B, K, {Tp}, 4), got K = 0")
+    if fut.ndim == 4 and fut.shape[1] > MAX_MODES:
+        raise ModelError(f"{spec}: prediction.future_box: K = {fut.shape[1]} modes, but the board scores "
+                         f"minADE-{MAX_MODES}/minFDE-{MAX_MODES}: return at most {MAX_MODES} (the most probable)")
     prob = None
     if pred.future_prob is not None:
         if fut.ndim != 4:

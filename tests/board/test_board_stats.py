@@ -222,21 +222,21 @@ def test_the_board_still_renders_the_published_records() -> None:
     assert cells[4] != "n/a" and cells[5] != "n/a"          # SUM median, worst-1% share
     # a record with 6 modes (RigPose) brings the multi-modal columns; single-mode rows have none
     rig = next(line for line in v2.splitlines() if line.startswith("| RigPose "))
-    assert "| minADE-K px | minFDE-K px | miss rate |" in v2 and "n/a" not in rig
+    assert "| minADE-6 px | minFDE-6 px | miss rate |" in v2 and "n/a" not in rig
     assert oostraj.rstrip().endswith("| n/a | n/a | n/a |")
 
 
 def test_multi_modal_columns_appear_where_a_record_has_several_modes(records) -> None:
-    assert "minADE-K px" not in render_markdown(records)
+    assert "minADE-6 px" not in render_markdown(records)
     multi = _record("Modes", (3.0, 3.0, 3.0))
     est = {"mean": 41.5, "lo": 40.0, "hi": 43.0, "n_windows": 30, "n_scenes": 3}
     sc = multi.score.as_dict()
     sc["metrics"].update({"min_ade_k": est, "min_fde_k": {**est, "mean": 77.25}, "miss_rate": {**est, "mean": 0.125}})
     multi = dataclasses.replace(multi, score=Score.from_dict(sc))
     md = render_markdown(records + [multi])
-    assert "| minADE-K px | minFDE-K px | miss rate |" in md
+    assert "| minADE-6 px | minFDE-6 px | miss rate |" in md
     row = next(line for line in md.splitlines() if line.startswith("| Modes "))
     assert "41.50 [40.00, 43.00]" in row and "77.25" in row and "0.125" in row
     good = next(line for line in md.splitlines() if line.startswith("| Good "))
     assert good.rstrip().endswith("| n/a | n/a | n/a |")        # a single-mode row has none
-    assert "<th>minADE-K px</th><th>minFDE-K px</th><th>miss rate</th>" in render_html(records + [multi])
+    assert "<th>minADE-6 px</th><th>minFDE-6 px</th><th>miss rate</th>" in render_html(records + [multi])

@@ -320,9 +320,9 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     if args.plan:
         from oostraj_bench.evaluation.plan import load_plan
 
-        plan = load_plan(args.plan)
+        plan = [load_plan(p) for p in args.plan]
     if args.html:
-        from oostraj_bench.board.leaderboard import render_html
+        from oostraj_bench.board.site import render_html
 
         write_text_atomic(args.html, render_html(records, problems, figures=Path(args.html).parent, plan=plan))
         print(f"wrote {args.html}")
@@ -600,7 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it "
                                  "(default: stdout, unless --html is given)")
     s.add_argument("--html", help="write a static HTML page (sortable tables, figures) here")
-    s.add_argument("--plan", help="a plan file whose tables (e.g. the paper's Tables 1-3) are rendered too")
+    s.add_argument("--plan", action="append", help="a plan file whose tables (e.g. the paper's Tables 1-3) are "
+                                                   "rendered too (repeat for several)")
     s.set_defaults(fn=_cmd_leaderboard)
     _add_debug(p, sub)
     return p

@@ -261,8 +261,12 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     code, out, err = run(capsys, "leaderboard", "--results", str(res), "--html", str(page))
     assert code == 0, err
     html = page.read_text()
-    first = html.split("</table>")[0]
-    assert first.count("<tr") == 3 and "table class='board'" in html and "tiny-test-horizon.png" in html
+    overview = html.split("<section id='overview'>", 1)[1].split("</section>", 1)[0]
+    assert overview.count("<tr") == 3 and "<a href='#tiny-test'>tiny-test</a>" in overview   # header + 2 models
+    main = html.split("<table class='board main'>", 1)[1].split("</table>", 1)[0]
+    assert main.count("<tr") == 3 and "<th>MSE-P</th>" in main and "IoU" not in main       # the main columns only
+    assert "<details><summary>All metrics" in html and "<th>IoU-D</th>" in html           # the rest, one click away
+    assert "<nav><ul><li><a href='#overview'>" in html and "tiny-test-horizon.png" in html
     assert "SUM by stratum" in html and "reason=" in html
     assert (home / "site" / "tiny-test-horizon.png").is_file()
     # example trajectories: the same fixed windows in every record, drawn for both models
@@ -284,7 +288,17 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     clicks = """<script>(function () {
       var out = {errors: window.__errors};
       try {
-        var t = document.querySelector('table.board');
+        // nothing overflows the page's width: every element outside a scrolling box ends inside
+        // the viewport, and the page itself does not scroll sideways
+        var root = document.documentElement, wide = [];
+        document.querySelectorAll('body *').forEach(function (el) {
+          if (el.closest('.scroll') || el.closest('details:not([open])')) { return; }
+          var r = el.getBoundingClientRect();
+          if (r.width > 0 && r.right > root.clientWidth + 1) { wide.push(el.tagName + '.' + el.className); }
+        });
+        out.width = [root.scrollWidth, root.clientWidth]; out.wide = wide.slice(0, 5);
+        out.images = Array.from(document.images).map(function (i) { return i.naturalWidth; });
+        var t = document.querySelector('table.board.main');
         var names = function () { return Array.from(t.tBodies[0].rows).map(function (r) { return r.cells[0].dataset.v; }); };
         var click = function (label) {
           Array.from(t.tHead.rows[0].cells).filter(function (h) { return h.textContent === label; })[0].click();
@@ -298,18 +312,30 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     assert html.count("<head>") == 1 and html.count("</body>") == 1
     probe = page.with_name("probe.html")
     probe.write_text(html.replace("<head>", "<head>" + catch).replace("</body>", clicks + "</body>"))
-    dom = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                          "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
-                          f"--user-data-dir={home / 'chrome'}", "--dump-dom", probe.as_uri()],
-                         capture_output=True, text=True, timeout=120)
-    assert dom.returncode == 0, dom.stderr[-1000:]
+    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic", "--hide-scrollbars",
+             f"--user-data-dir={home / 'chrome'}"]
     import html as html_lib
     import re
 
-    found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout, re.S)
-    assert found, "the probe did not run: " + dom.stdout[-500:]
-    got = json.loads(html_lib.unescape(found.group(1)))
-    assert got["errors"] == [], got["errors"]
+    for width in (1280, 760):      # a laptop and a narrow window
+        dom = subprocess.run(flags + [f"--window-size={width},900", "--dump-dom", probe.as_uri()],
+                             capture_output=True, text=True, timeout=120)
+        assert dom.returncode == 0, dom.stderr[-1000:]
+        found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout, re.S)
+        assert found, "the probe did not run: " + dom.stdout[-500:]
+        got = json.loads(html_lib.unescape(found.group(1)))
+        assert got["errors"] == [], got["errors"]
+        assert got["width"][0] <= got["width"][1] == width and got["wide"] == [], (width, got["width"], got["wide"])
+        assert got["images"] and all(w > 0 for w in got["images"]), got["images"]      # the figures load
+    # a screenshot of the page as a reader opens it: the viewport's size, not blank
+    shot = home / "board.png"
+    subprocess.run(flags + ["--window-size=1280,900", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, text=True, timeout=120, check=True)
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)
+    assert img.shape[:2] == (900, 1280) and img[..., :3].std() > 0.05
     by_sum = [r["name"] for r in sorted(recs, key=lambda r: r["score"]["metrics"]["sum"]["mean"])]
     assert len({r["score"]["metrics"]["sum"]["mean"] for r in recs}) == 2, "distinct SUMs, so the order can change"
     assert got["initial"] == by_sum and got["sum1"] == by_sum            # rendered by SUM; a first click: ascending

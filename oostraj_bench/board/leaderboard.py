@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oostraj_bench.board.formatting import fmt_interval, fmt_sig
 from oostraj_bench.infra.atomic import save_figure_atomic
 from oostraj_bench.evaluation.bootstrap import Estimate, paired_cluster_bootstrap
 from oostraj_bench.evaluation.results import ResultRecord
@@ -46,11 +47,18 @@ MULTIMODAL_COLUMNS = (("min_ade_k", f"minADE-{MAX_MODES} px"), ("min_fde_k", f"m
                       ("miss_rate", "miss rate"))
 
 
-def board_columns(rows: list["Row"]) -> tuple[tuple[str, str], ...]:
+#: The columns of a task's main table (the rest, and the distribution, one click away): the
+#: paper's SUM and its two parts, the future's centre errors, and minADE-6 and the miss rate where
+#: a row predicts several modes.
+MAIN_KEYS = frozenset({"sum", "mse_d", "mse_p", "ade_p", "fde_p", "min_ade_k", "miss_rate"})
+
+
+def board_columns(rows: list["Row"], main: bool = False) -> tuple[tuple[str, str], ...]:
     """The metric columns of a task's board: :data:`COLUMNS`, plus :data:`MULTIMODAL_COLUMNS`
-    where one of its rows predicts several modes."""
+    where one of its rows predicts several modes; with ``main``, only :data:`MAIN_KEYS`."""
     multi = any("min_ade_k" in r.score.metrics for row in rows for r in row.records)
-    return COLUMNS + (MULTIMODAL_COLUMNS if multi else ())
+    cols = COLUMNS + (MULTIMODAL_COLUMNS if multi else ())
+    return tuple(c for c in cols if c[0] in MAIN_KEYS) if main else cols
 
 
 #: The SUM distribution columns shown beside SUM (``score.distribution``): key, header.
@@ -264,7 +272,7 @@ def distribution_cells(row: Row) -> list[tuple[float, str]]:
     """Per :data:`DISTRIBUTION_COLUMNS` entry: (value, text): the median window SUM, and the
     worst 1%'s share of SUM as a percentage; ``n/a`` for records without them."""
     med, share = (row.distribution(k) for k, _ in DISTRIBUTION_COLUMNS)
-    return [(med, f"{med:.2f}" if np.isfinite(med) else "n/a"),
+    return [(med, fmt_sig(med)),
             (share, f"{100 * share:.0f}%" if np.isfinite(share) else "n/a")]
 
 
@@ -285,8 +293,13 @@ def deprecation(task: str) -> str:
 
 
 def ordered(boards: list[Board]) -> list[Board]:
-    """Current tasks' tables first, deprecated ones after (each group in task order)."""
-    return sorted(boards, key=lambda b: (bool(deprecation(b.task)), b.task, b.task_hash))
+    """Current tasks' tables first, deprecated ones after; within each, registered tasks in the
+    registry's order (the static task first, the highway last), then any other task by name."""
+    from oostraj_bench.data.tasks import default_registry
+
+    ids = default_registry().registration_order()
+    pos = {t: i for i, t in enumerate(ids)}
+    return sorted(boards, key=lambda b: (bool(deprecation(b.task)), pos.get(b.task, len(ids)), b.task, b.task_hash))
 
 
 def md_escape(text: str) -> str:
@@ -315,7 +328,7 @@ def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]
         cells = []
         for kind, lab in cols:
             e = strata.get(kind, {}).get(lab, {}).get("sum")
-            cells.append("n/a" if e is None else f"{e.mean:.2f} ({e.n_windows})")
+            cells.append("n/a" if e is None else f"{fmt_sig(e.mean)} ({e.n_windows})")
         body.append((row.label, cells))
     return [f"{k}={v}" for k, v in cols], body
 
@@ -324,55 +337,93 @@ def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]
 BEST_ATTR = " class='best'"
 
 
-def board_cells(rows: list[Row]) -> list[list[tuple[float, str, bool]]]:
-    """Per row, per :func:`board_columns` entry: (mean, formatted ``mean [lo, hi]``, whether it is the
-    column's best among the submissions; references and floors are never best)."""
+def board_cells(rows: list[Row], main: bool = False) -> list[list[tuple[float, str, bool]]]:
+    """Per row, per :func:`board_columns` entry (``main``: the main table's): (mean, ``mean [lo,
+    hi]`` in :data:`~oostraj_bench.board.formatting.SIG_DIGITS` significant digits (``main``: the
+    interval of SUM alone, the other columns' in the full table), whether it is the
+    column's best among the submissions, ties at the digits shown included; references and floors
+    are never best)."""
     best = {}
-    columns = board_columns(rows)
+    columns = board_columns(rows, main)
     for key, _ in columns:
         vals = [v for v in (row.value(key)[0] for row in rows if row.submission) if np.isfinite(v)]
         if vals:
-            best[key] = max(vals) if key in HIGHER_IS_BETTER else min(vals)
+            best[key] = fmt_sig(max(vals) if key in HIGHER_IS_BETTER else min(vals))
     out = []
     for row in rows:
         cells = []
         for key, _ in columns:
             v = row.value(key)
-            digits = 3 if key.startswith(("iou", "miss")) else 2
-            is_best = (row.submission and key in best and bool(np.isfinite(v[0]))
-                       and round(v[0], digits) == round(best[key], digits))
-            cells.append((v[0], _fmt(v, digits), is_best))
+            is_best = row.submission and key in best and bool(np.isfinite(v[0])) and fmt_sig(v[0]) == best[key]
+            text = fmt_sig(v[0]) if main and key != "sum" else fmt_interval(*v)  # main: SUM's interval only
+            cells.append((v[0], text, is_best))
         out.append(cells)
     return out
 
 
-def _fmt(v: tuple[float, float, float], digits: int) -> str:
-    m, lo, hi = v
-    if not np.isfinite(m):
-        return "n/a"
-    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+#: How many submissions the horizon figure draws (the best by SUM), beside the better floor and
+#: the references.
+FIGURE_SUBMISSIONS = 4
+
+
+def figure_rows(rows: list[Row], n: int = FIGURE_SUBMISSIONS) -> list[Row]:
+    """The rows a task's figure draws: the references, the ``n`` best submissions and the better
+    floor (``rows`` sorted by SUM), rows without a finite SUM left out."""
+    ok = [r for r in rows if np.isfinite(r.value("sum")[0])]
+    floors = [r for r in ok if r.floor][:1]
+    return [r for r in ok if r.reference] + [r for r in ok if r.submission][:n] + floors
+
+
+def short_label(label: str, reference: bool) -> str:
+    """A reference's label without its parenthesised explanation (figures and the overview have no
+    room for it): "True-camera reference (true camera + ...)" -> "True-camera reference"; any other
+    label as it is (its brackets tell models apart: "OOSTraj (projective VPP)")."""
+    return label.split(" (", 1)[0] if reference and not label.startswith("(") else label
 
 
 def horizon_figure(task: str, rows: list[Row], path: str | Path) -> Path:
-    """Plot each row's per-horizon future centre error (first seed) into a PNG at ``path``."""
+    """Plot the per-horizon future centre error (first seed) of :func:`figure_rows` into a PNG at
+    ``path``: submissions solid in distinct colours, the floor dashed grey, references dotted
+    black; the legend outside the axes; a log error axis where the curves span over a decade."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    for row in rows:
+    fig, ax = plt.subplots(figsize=(9, 4), dpi=110)
+    colours = plt.get_cmap("tab10").colors
+    lows, highs, k = [], [], 0
+    for row in figure_rows(rows):
         curves = row.records[0].score.curves
         y = np.asarray(curves.get("future_center_px", []), dtype=np.float64)
         if y.size == 0:
             continue
         x = np.arange(1, y.size + 1) * float(curves.get("dt", 0.1))
-        ax.plot(x, y, label=row.label, linestyle="--" if not row.submission else "-")
+        if row.reference:
+            style = dict(color="black", linestyle=":", linewidth=2.0)
+        elif row.floor:
+            style = dict(color="0.55", linestyle="--", linewidth=1.5)
+        else:
+            style = dict(color=colours[k % len(colours)], linestyle="-", linewidth=1.8)
+            k += 1
+        ax.plot(x, y, label=short_label(row.label, row.reference), **style)
+        pos = y[np.isfinite(y) & (y > 0)]
+        if pos.size:
+            lows.append(pos.min())
+            highs.append(pos.max())
+    if lows and max(highs) > 10 * min(lows):
+        from matplotlib.ticker import FuncFormatter, LogLocator
+
+        ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     ax.set_xlabel("prediction horizon (s)")
-    ax.set_ylabel("box-centre error (px)")
+    ax.set_ylabel("box-centre error (px)" + (", log scale" if ax.get_yscale() == "log" else ""))
     ax.set_title(f"{task}: future error by horizon (test windows)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     return save_figure_atomic(fig, path)
 
@@ -391,173 +442,127 @@ def examples_png(task: str, rows: list[Row], figures: str | Path, n_models: int 
                            tuple(size) if size else None, Path(figures) / f"{stem or task}-examples.png")
 
 
+def as_plans(plan) -> list:
+    """``plan`` (None, one :class:`~oostraj_bench.evaluation.plan.Plan` or several) as a list."""
+    if plan is None:
+        return []
+    return list(plan) if isinstance(plan, (list, tuple)) else [plan]
+
+
+def plan_is_deprecated(plan) -> bool:
+    """Whether every task of ``plan`` is deprecated (its tables are folded with those tasks)."""
+    return bool(plan.tasks) and all(deprecation(t) for t in plan.tasks)
+
+
+#: What the board's header says about its figures (Markdown and HTML alike).
+INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower is better except IoU. "
+         "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them "
+         "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps); ADE/FDE are "
+         "box-centre distances in pixels; minADE-6/minFDE-6 the best of at most 6 modes, the miss rate "
+         "the share of windows whose every mode ends over 64 px off. Brackets: 95% scene-level bootstrap "
+         "interval (one seed) or min..max over seeds (several); three significant digits. Floors (MeanBox, "
+         "ContextMean) ignore the target's sensor track; a submission that does not beat the better floor "
+         "is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of "
+         "the SUM difference), one whose per-window protocol was not checked with a footnote symbol. "
+         "Each task's full metrics (the SUM distribution: its median window, the worst 1%'s share; "
+         "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
+
+
+def _md_table(rows: list[Row], main: bool) -> list[str]:
+    marks = row_marks(rows)
+    headers = [h for _, h in board_columns(rows, main)]
+    if not main:
+        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
+    lines = ["| Model | Seeds | " + " | ".join(headers) + " |", "|---|---|" + "---|" * len(headers)]
+    for row, row_cells, syms in zip(rows, board_cells(rows, main), marks.symbols):
+        cells = [f"**{text}**" if best else text for _, text, best in row_cells]
+        if not main:
+            cells[1:1] = [text for _, text in distribution_cells(row)]
+        mark = (" " + " ".join(syms)) if syms else ""
+        lines.append(f"| {md_escape(_label(row))} <code>{md_escape(row.model)}</code>{mark} | {len(row.records)} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
+def _md_overview(boards: list[Board]) -> list[str]:
+    from oostraj_bench.board.overview import overview
+
+    ov = overview(boards)
+    if not ov.rows:
+        return []
+    lines = ["## Overview", "", "Test SUM of every model on each current task (mean over seeds; the task's table has "
+             "the intervals). Bold: the task's best submission; ▼: does not beat the task's better floor; –: not "
+             "scored there. References first, then submissions by mean rank, floors last.", "",
+             "| Model | " + " | ".join(f"[{md_escape(t)}](#{a})" for t, a in zip(ov.tasks, ov.anchors)) + " |",
+             "|---|" + "---|" * len(ov.tasks)]
+    for r in ov.rows:
+        name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*"}.get(r.kind, "")
+        cells = [(f"**{c.text}**" if c.best else c.text) + (f" {BELOW_FLOOR}" if c.below_floor else "") for c in r.cells]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
                     figures: str | Path | None = None, plan=None) -> str:
-    """The board as Markdown: a header, one table per task, then any skipped records.
+    """The board as Markdown: a header, the overview (models x current tasks), one section per
+    task (main table, marks, the full metrics and the strata folded), the plans' tables (``plan``:
+    one plan or several), the deprecated tasks after, then any skipped records.
 
     With ``figures`` (a directory), each task's per-horizon error curves are drawn into
-    ``{figures}/{task}-horizon.png`` and linked, relative to that directory, below its table.
+    ``{figures}/{stem}-horizon.png`` and linked, relative to that directory, below its table.
     """
-    lines = ["# oostraj-bench leaderboard", "",
-             "Rendered by `oostraj leaderboard` from the result records alone. Lower is better except IoU.",
-             "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them",
-             "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps). `MSE-P future`",
-             "scores the future alone; ADE/FDE are box-centre distances in pixels. Brackets: 95% scene-level",
-             "bootstrap interval (one seed) or min..max over seeds (several). `SUM median` is the median window",
-             "SUM, `worst-1% share of SUM` the share of the total SUM held by the worst 1% of windows. Floors",
-             "(MeanBox, ContextMean) ignore the target's sensor track; a submission that does not beat the better",
-             "floor is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap",
-             "of the SUM difference), one whose per-window protocol was not checked with a footnote symbol.", ""]
-    for board in ordered(group_rows(records)):
+    boards = ordered(group_rows(records))
+    current = [b for b in boards if not deprecation(b.task)]
+    plans = as_plans(plan)
+    lines = ["# oostraj-bench leaderboard", "", INTRO, ""]
+    lines += _md_overview(current)
+    for board in boards:
+        if board is next((b for b in boards if deprecation(b.task)), None):
+            lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
+            lines += ["# Deprecated tasks", "", "Kept so that their records can be reproduced; not comparable "
+                      "with the current tasks.", ""]
         task, rows = board.title, board.rows
         n_test = rows[0].records[0].n_windows.get("test", 0)
         lines += [f"## {task}", ""]
         if deprecation(board.task):
             lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
         lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
-        headers = [h for _, h in board_columns(rows)]
-        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
-        lines.append("| Model | Seeds | " + " | ".join(headers) + " |")
-        lines.append("|---|---|" + "---|" * len(headers))
+        lines += _md_table(rows, main=True) + [""]
         marks = row_marks(rows)
-        for row, row_cells, syms in zip(rows, board_cells(rows), marks.symbols):
-            cells = [f"**{text}**" if best else text for _, text, best in row_cells]
-            cells[1:1] = [text for _, text in distribution_cells(row)]
-            mark = (" " + " ".join(syms)) if syms else ""
-            lines.append(f"| {md_escape(_label(row))} <code>{md_escape(row.model)}</code>{mark} | {len(row.records)} | "
-                         + " | ".join(cells) + " |")
-        lines.append("")
         if marks.notes:
             lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
+        lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
         head, body = strata_table(rows)
         if head:
-            lines += ["SUM by stratum (windows in brackets):", "",
+            lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",
                       "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
             lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
-            lines.append("")
+            lines += ["", "</details>", ""]
         if figures is not None:
             png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
             lines += [f"![{task}: future error by horizon]({png.name})", ""]
             ex = examples_png(task, rows, figures, stem=board.stem)
             if ex is not None:
                 lines += [f"![{task}: example trajectories]({ex.name})", ""]
-    if plan is not None and plan.tables:
-        from oostraj_bench.board.plan_tables import render_tables
-
-        lines += ["## The paper's tables", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
-        lines += render_tables(plan, records)
+    if not any(deprecation(b.task) for b in boards):
+        lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
+    lines += _md_plan_tables([p for p in plans if plan_is_deprecated(p)], records)
     if problems:
         lines += ["## Skipped records", ""] + [f"- {md_escape(p)}" for p in problems] + [""]
     return "\n".join(lines)
 
 
-def _plan_tables_html(plan, records: list[ResultRecord]) -> str:
-    """The plan's tables (:func:`oostraj_bench.board.plan_tables.table_blocks`) as sortable HTML tables."""
-    from html import escape
-
-    from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
-
-    out = []
-    for b in table_blocks(plan, records):
-        out.append(f"<h3>{escape(b.title)}</h3>")
-        if b.note:
-            out.append(f"<p>{escape(b.note)}</p>")
-        for task, rows in b.tasks:
-            out.append(f"<p>{escape(task)}:</p><table class='board'><thead><tr>"
-                       + "".join(f"<th>{escape(h)}</th>" for h in TABLE_HEADER) + "</tr></thead><tbody>")
-            for name, cells, ref in rows:
-                label = f"{name} (reference)" if ref else name
-                out.append(f"<tr{' class=ref' if ref else ''}><td class='name' data-v='{escape(name)}'>{escape(label)}</td>"
-                           + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
-            out.append("</tbody></table>")
-    return "\n".join(out)
+def plan_heading(plan) -> str:
+    """The heading of a plan's tables: the paper's tables on the plan's tasks."""
+    return "The paper's tables on " + ", ".join(plan.tasks)
 
 
-_SORT_JS = """
-document.querySelectorAll('table.board').forEach(function (t) {
-  t.querySelectorAll('th').forEach(function (th, col) {
-    th.addEventListener('click', function () {
-      var body = t.tBodies[0], rows = Array.from(body.rows);
-      var asc = th.dataset.order !== 'asc';
-      rows.sort(function (a, b) {
-        var x = parseFloat(a.cells[col].dataset.v), y = parseFloat(b.cells[col].dataset.v);
-        if (isNaN(x) || isNaN(y)) { x = a.cells[col].textContent; y = b.cells[col].textContent; }
-        return (x > y ? 1 : x < y ? -1 : 0) * (asc ? 1 : -1);
-      });
-      rows.forEach(function (r) { body.appendChild(r); });
-      t.querySelectorAll('th').forEach(function (h) { delete h.dataset.order; });
-      th.dataset.order = asc ? 'asc' : 'desc';
-    });
-  });
-});
-"""
+def _md_plan_tables(plans: list, records: list[ResultRecord]) -> list[str]:
+    from oostraj_bench.board.plan_tables import render_tables
 
-
-def render_html(records: list[ResultRecord], problems: list[str] | None = None,
-                figures: str | Path | None = None, plan=None) -> str:
-    """The board as one static HTML page: a sortable table per task (click a header), the
-    per-horizon error figure of each task (drawn into ``figures``), and any skipped records."""
-    from html import escape
-
-    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>oostraj-bench leaderboard</title>",
-             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
-             "th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}th{cursor:pointer;background:#f4f4f4}"
-             "td.name{text-align:left}tr.ref{color:#666;font-style:italic}.best{font-weight:bold}</style></head><body>",
-             "<h1>oostraj-bench leaderboard</h1>",
-             "<p>Rendered from the result records alone. Lower is better except IoU. SUM, MSE-D and MSE-P are the "
-             "paper's metrics as the released code computes them (mean squared pixel error / 2048). Brackets: 95% "
-             "scene-level bootstrap interval (one seed) or min..max over seeds. SUM median: the median window SUM; "
-             "worst-1% share: the share of the total SUM held by the worst 1% of windows. Floors (MeanBox, "
-             "ContextMean) ignore the target's sensor track; a submission that does not beat the better floor is "
-             "marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of the SUM "
-             "difference; hover a mark for the interval), one whose per-window protocol was not checked with a "
-             "footnote symbol. Click a header to sort.</p>"]
-    for board in ordered(group_rows(records)):
-        task, rows = board.title, board.rows
-        n_test = rows[0].records[0].n_windows.get("test", 0)
-        parts.append(f"<h2 id='{escape(board.stem)}'>{escape(task)}</h2>")
-        if deprecation(board.task):
-            parts.append(f"<p class='deprecated'><b>Deprecated</b>: {escape(deprecation(board.task))}</p>")
-        parts.append(f"<p>Data hash <code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
-        headers = [h for _, h in board_columns(rows)]
-        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
-        parts.append("<table class='board'><thead><tr><th>Model</th><th>Seeds</th>"
-                     + "".join(f"<th>{escape(h)}</th>" for h in headers) + "</tr></thead><tbody>")
-        marks = row_marks(rows)
-        for row, row_cells, syms, tips in zip(rows, board_cells(rows), marks.symbols, marks.tips):
-            mark = (f" <span class='mark' title='{escape('; '.join(tips))}'>{escape(' '.join(syms))}</span>"
-                    if syms else "")
-            cells = [f"<td class='name' data-v='{escape(row.label)}'>{escape(_label(row))} "
-                     f"<code>{escape(row.model)}</code>{mark}</td>",
-                     f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
-            cells += [f"<td{BEST_ATTR if best else ''} data-v='{v:.6g}'>{escape(text)}</td>"
-                      for v, text, best in row_cells]
-            cells[3:3] = [f"<td data-v='{v:.6g}'>{escape(text)}</td>" for v, text in distribution_cells(row)]
-            parts.append(f"<tr{' class=ref' if not row.submission else ''}>" + "".join(cells) + "</tr>")
-        parts.append("</tbody></table>")
-        if marks.notes:
-            parts.append("<p class='notes'>" + "<br>".join(escape(n) for n in marks.notes) + "</p>")
-        head, body = strata_table(rows)
-        if head:
-            parts.append("<p>SUM by stratum (windows in brackets):</p><table class='board'><thead><tr><th>Model</th>"
-                         + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
-            for name, cells in body:
-                parts.append(f"<tr><td class='name' data-v='{escape(name)}'>{escape(name)}</td>"
-                             + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
-            parts.append("</tbody></table>")
-        if figures is not None:
-            png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
-            parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(task)}: future error by horizon'></p>")
-            ex = examples_png(task, rows, figures, stem=board.stem)
-            if ex is not None:
-                parts.append("<h3>Example trajectories</h3><p>Green: true boxes (solid observed, dashed future); "
-                             "grey: the sensor track seen through the true camera; blue: denoised; red: predicted."
-                             f"</p><p><img class='examples' src='{escape(ex.name)}' "
-                             f"alt='{escape(task)}: example trajectories'></p>")
-    if plan is not None and plan.tables:
-        parts.append("<h2>The paper's tables</h2><p>Mean ± standard deviation over seeds.</p>")
-        parts.append(_plan_tables_html(plan, records))
-    if problems:
-        parts.append("<h2>Skipped records</h2><ul>" + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul>")
-    parts.append(f"<script>{_SORT_JS}</script></body></html>")
-    return "\n".join(parts)
+    lines: list[str] = []
+    for p in plans:
+        if p.tables:
+            lines += [f"## {plan_heading(p)}", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
+            lines += render_tables(p, records)
+    return lines

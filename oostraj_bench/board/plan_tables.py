@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oostraj_bench.board.formatting import decimals_for
 from oostraj_bench.evaluation.plan import Plan
 from oostraj_bench.evaluation.results import ResultRecord
 
@@ -14,7 +15,7 @@ def _cell(recs: list[ResultRecord], metric: str) -> str:
     v = np.array([r.score.mean(metric) for r in recs if metric in r.score.metrics])
     if v.size == 0:
         return "n/a"
-    d = 2 if abs(v.mean()) >= 1 else 4  # small errors (e.g. the highway task's) keep their digits
+    d = decimals_for(float(v.mean()))  # three significant digits, the spread with the mean's decimals
     return f"{v.mean():.{d}f} ± {v.std():.{d}f}" if v.size > 1 else f"{v[0]:.{d}f}"
 
 

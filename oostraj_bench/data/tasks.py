@@ -148,7 +148,13 @@ class Registry:
             raise TaskError(f"unknown task {task_id!r} (known: {', '.join(sorted(self._specs))}; see 'oostraj tasks')") from None
 
     def ids(self) -> list[str]:
+        """The task ids, sorted by name."""
         return sorted(self._specs)
+
+    def registration_order(self) -> list[str]:
+        """The task ids in the order they were registered (the built-ins: the static task first,
+        its variants, the moving-camera ones, the highway last; the boards show tasks so)."""
+        return list(self._specs)
 
     def has(self, task_id: str) -> bool:
         """Whether ``task_id`` is registered."""

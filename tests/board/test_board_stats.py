@@ -13,7 +13,8 @@ from conftest import synthetic_dataset
 from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.evaluation.bootstrap import paired_cluster_bootstrap
 from oostraj_bench.evaluation.harness import load_task
-from oostraj_bench.board.leaderboard import BELOW_FLOOR, TIED, group_rows, render_html, render_markdown, row_marks
+from oostraj_bench.board.leaderboard import BELOW_FLOOR, TIED, group_rows, render_markdown, row_marks
+from oostraj_bench.board.site import render_html
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.evaluation.results import ResultRecord, read_records
 from oostraj_bench.evaluation.scoring import per_scene_sums, per_window, score, sum_distribution
@@ -183,19 +184,34 @@ def test_rows_of_several_seeds_pair_their_mean_per_scene_sums() -> None:
     assert _marks([floor, seeds[0]])["S"] == [BELOW_FLOOR]
 
 
+def _table(md: str, which: str) -> list[str]:
+    """The lines of a task section's ``main`` table (after the data line) or its ``full`` one
+    (folded under "All metrics")."""
+    if which == "full":
+        block = md.split("<details><summary>All metrics</summary>", 1)[1].split("</details>", 1)[0]
+    else:
+        block = md.split(" test windows.\n\n", 1)[1].split("\n\n", 1)[0]
+    return [line for line in block.splitlines() if line.startswith("|")]
+
+
+def _line(md: str, name: str, which: str = "main") -> str:
+    return next(line for line in _table(md, which) if line.startswith(f"| {name} "))
+
+
 def test_the_markdown_and_html_boards_show_the_distribution_floors_and_marks(records) -> None:
     md = render_markdown(records)
-    assert "| Model | Seeds | SUM | SUM median | worst-1% share of SUM | MSE-D |" in md
-    good = next(line for line in md.splitlines() if line.startswith("| Good "))
+    assert _table(md, "full")[0].startswith("| Model | Seeds | SUM | SUM median | worst-1% share of SUM | MSE-D |")
+    assert _table(md, "main")[0] == "| Model | Seeds | SUM | MSE-D | MSE-P | ADE-P px | FDE-P px |"
+    good = _line(md, "Good", "full")
     assert "| 2.50 | 20% |" in good
-    old = next(line for line in md.splitlines() if line.startswith("| Old "))
+    old = _line(md, "Old", "full")
     assert "| n/a | n/a |" in old and old.split("|")[1].rstrip().endswith("‡")
-    meanbox = next(line for line in md.splitlines() if line.startswith("| MeanBox "))
+    meanbox = _line(md, "MeanBox")
     assert "(floor, not a submission)" in meanbox and "**" not in meanbox
     assert "- † per-window protocol not checked: predictions file: the harness runs none of the submitter's code." in md
     assert f"- {BELOW_FLOOR} does not beat the better floor (MeanBox, SUM 10)" in md
     assert f"- {TIED} within the noise of the submission above it" in md
-    bad = next(line for line in md.splitlines() if line.startswith("| Bad "))
+    bad = _line(md, "Bad")
     assert bad.split("|")[1].rstrip().endswith(BELOW_FLOOR)
     html = render_html(records)
     assert "<th>SUM median</th><th>worst-1% share of SUM</th>" in html
@@ -209,21 +225,36 @@ def test_the_board_still_renders_the_published_records() -> None:
     md = render_markdown(recs)
     html = render_html(recs)
     boards = group_rows(recs)
-    assert md.count("\n## ") >= len(boards) and html.count("<table class='board'>") >= len(boards)
+    assert md.count("\n## ") >= len(boards) + 1                          # the overview, then each task
+    assert html.count("<section class='task'") == len(boards)
     sections = {sec.split("\n", 1)[0].strip(): sec for sec in md.split("\n## ")[1:]}
+    # current tasks in the registry's order (the static task first, the degenerate highway last),
+    # every deprecated one after them, folded in the page
+    order = [t for t in sections if t.startswith("synth-")]
+    assert order[:5] == ["synth-urban-static-v2", "synth-urban-masked-v2", "synth-urban-static-calib-v2",
+                         "synth-urban-ego-v2", "synth-highway-ego-v2"] and all(t.endswith("-v1") for t in order[5:])
+    folded = html.split("<section id='deprecated'>", 1)[1]
+    assert all(f"<section class='task' id='{t}'>" in folded for t in order[5:])
+    assert not any(f"<section class='task' id='{t}'>" in folded for t in order[:5])
+    # the overview: a column per current task, no deprecated task
+    overview = sections["Overview"]
+    assert all(f"[{t}](#{t})" in overview for t in order[:5]) and "-v1" not in overview
     # v1 records predate the distribution and the per-scene sums: n/a, and no floor or tie marks
     v1 = sections["synth-urban-static-v1"]
     assert "| n/a | n/a |" in v1 and BELOW_FLOOR not in v1 and "**Deprecated**" in v1
     # v2 records have both: the default OOSTraj does not beat the floor on static-v2 (README)
     v2 = sections["synth-urban-static-v2"]
-    oostraj = next(line for line in v2.splitlines() if line.startswith("| OOSTraj "))
+    oostraj = _line(v2, "OOSTraj", "full")
     cells = [c.strip() for c in oostraj.split("|")]
-    assert BELOW_FLOOR in cells[1] and "**Deprecated**" not in v2
+    assert BELOW_FLOOR in cells[1] and "**Deprecated**" not in v2 and BELOW_FLOOR in _line(v2, "OOSTraj")
     assert cells[4] != "n/a" and cells[5] != "n/a"          # SUM median, worst-1% share
     # a record with 6 modes (RigPose) brings the multi-modal columns; single-mode rows have none
-    rig = next(line for line in v2.splitlines() if line.startswith("| RigPose "))
-    assert "| minADE-6 px | minFDE-6 px | miss rate |" in v2 and "n/a" not in rig
+    assert _table(v2, "main")[0].endswith("| minADE-6 px | miss rate |")
+    assert "| minADE-6 px | minFDE-6 px | miss rate |" in v2 and "n/a" not in _line(v2, "RigPose", "full")
     assert oostraj.rstrip().endswith("| n/a | n/a | n/a |")
+    # the highway v1 errors (every model near 0.09) read apart in three significant digits
+    hw = [c.split("|")[3].strip().split(" ")[0] for c in _table(sections["synth-highway-ego-v1"], "main")[2:]]
+    assert len(set(hw)) > len(hw) // 2 and all(len(v.lstrip("0.")) >= 3 for v in hw if v.startswith("0."))
 
 
 def test_multi_modal_columns_appear_where_a_record_has_several_modes(records) -> None:
@@ -235,8 +266,9 @@ def test_multi_modal_columns_appear_where_a_record_has_several_modes(records) ->
     multi = dataclasses.replace(multi, score=Score.from_dict(sc))
     md = render_markdown(records + [multi])
     assert "| minADE-6 px | minFDE-6 px | miss rate |" in md
-    row = next(line for line in md.splitlines() if line.startswith("| Modes "))
-    assert "41.50 [40.00, 43.00]" in row and "77.25" in row and "0.125" in row
-    good = next(line for line in md.splitlines() if line.startswith("| Good "))
+    row = _line(md, "Modes", "full")
+    assert "41.5 [40.0, 43.0]" in row and "77.2" in row and "0.125" in row     # three significant digits
+    assert _line(md, "Modes").endswith("| **41.5** | **0.125** |")        # main: minADE-6 and the miss rate, means
+    good = _line(md, "Good", "full")
     assert good.rstrip().endswith("| n/a | n/a | n/a |")        # a single-mode row has none
     assert "<th>minADE-6 px</th><th>minFDE-6 px</th><th>miss rate</th>" in render_html(records + [multi])

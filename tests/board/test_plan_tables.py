@@ -5,7 +5,6 @@ after the rows, and records of different data never share a block."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from oostraj_bench.board.plan_tables import TABLE_HEADER, TABLE_METRICS, TableBlock, render_tables, table_blocks
@@ -55,26 +54,23 @@ def test_a_cell_is_the_mean_and_sd_over_seeds() -> None:
     assert block.title == "Table 1" and block.note == "" and [t for t, _ in block.tasks] == ["t1"]
     cells, ref = _rows(block)["A"]
     assert not ref
-    # by hand: SUM 10, 12, 14 -> 12, sd sqrt(8/3) = 1.633; MSE-D 0.1, 0.3, 0.2 -> 0.2, sd 0.0816 (4 digits below 1)
-    assert cells == ["12.00 ± 1.63", "0.2000 ± 0.0816", "4.00 ± 0.82", "30.00 ± 8.16", "3"]
-    for (key, _), cell in zip(TABLE_METRICS, cells):
-        v = np.array([r.score.mean(key) for r in recs])
-        d = 2 if abs(v.mean()) >= 1 else 4
-        assert cell == f"{v.mean():.{d}f} ± {v.std():.{d}f}"
+    # by hand: SUM 10, 12, 14 -> 12, sd sqrt(8/3) = 1.633; MSE-D 0.1, 0.3, 0.2 -> 0.2, sd 0.0816: three
+    # significant digits of the mean, the spread with the mean's decimals
+    assert cells == ["12.0 ± 1.6", "0.200 ± 0.082", "4.00 ± 0.82", "30.0 ± 8.2", "3"]
 
 
 def test_one_seed_is_shown_without_a_spread_and_a_row_without_records_is_na() -> None:
     (block,) = table_blocks(_plan(rows=["A", "B", "C"]), [_rec("B", 0, 7.25, 0.5, 1.0)])
     rows = _rows(block)
     assert list(rows) == ["A", "B", "C"]  # the table's order, every row shown
-    assert rows["B"] == (["7.25", "0.5000", "1.00", "n/a", "1"], False)  # ade_p was not scored: n/a
+    assert rows["B"] == (["7.25", "0.500", "1.00", "n/a", "1"], False)  # ade_p was not scored: n/a
     assert rows["A"] == (NA + ["0"], False) and rows["C"] == (NA + ["0"], False)
 
 
 def test_a_metric_scored_by_some_seeds_only_is_averaged_over_those() -> None:
     recs = [_rec("A", 0, 2.0, ade_p=10.0), _rec("A", 1, 4.0), _rec("A", 2, 6.0, ade_p=20.0)]
     cells, _ = _rows(table_blocks(_plan(rows=["A"]), recs)[0])["A"]
-    assert cells[0] == "4.00 ± 1.63" and cells[3] == "15.00 ± 5.00" and cells[-1] == "3"
+    assert cells[0] == "4.00 ± 1.63" and cells[3] == "15.0 ± 5.0" and cells[-1] == "3"
 
 
 def test_only_the_records_of_the_entry_count() -> None:
@@ -86,7 +82,7 @@ def test_only_the_records_of_the_entry_count() -> None:
             _rec("B", 0, 4000.0, config={"k": 1})]               # another name
     blocks = table_blocks(plan, recs)
     assert [t for t, _ in blocks[0].tasks] == ["t1"]
-    assert _rows(blocks[0])["A"] == (["15.00 ± 5.00", "n/a", "n/a", "n/a", "2"], False)
+    assert _rows(blocks[0])["A"] == (["15.0 ± 5.0", "n/a", "n/a", "n/a", "2"], False)
 
 
 def test_references_are_shown_after_the_rows_when_they_have_records() -> None:
@@ -95,8 +91,8 @@ def test_references_are_shown_after_the_rows_when_they_have_records() -> None:
     (block,) = table_blocks(_plan(rows=["A"], references=["Ref", "Geo", "Missing"]), recs)
     (label, rows), = block.tasks
     assert [(n, r) for n, _, r in rows] == [("A", False), ("Ref", True), ("Geo", True)]  # "Missing": no records, no row
-    assert rows[1][1] == ["32.00 ± 2.00", "3.00 ± 1.00", "n/a", "n/a", "2"]
-    assert rows[2][1] == ["50.00", "n/a", "n/a", "n/a", "1"]
+    assert rows[1][1] == ["32.0 ± 2.0", "3.00 ± 1.00", "n/a", "n/a", "2"]
+    assert rows[2][1] == ["50.0", "n/a", "n/a", "n/a", "1"]
 
 
 def test_records_of_other_data_get_a_block_of_their_own() -> None:
@@ -106,8 +102,8 @@ def test_records_of_other_data_get_a_block_of_their_own() -> None:
     (block,) = table_blocks(_plan(rows=["A", "B"], references=["Ref"]), recs)
     assert [t for t, _ in block.tasks] == [f"t1 (data {h1[:12]})", f"t1 (data {h2[:12]})"]  # sorted by hash
     first, second = _rows(block, f"t1 (data {h1[:12]})"), _rows(block, f"t1 (data {h2[:12]})")
-    assert first["A"][0][0] == "100.00" and first["A"][0][-1] == "1" and first["Ref"] == (["5.00"] + NA[1:] + ["1"], True)
-    assert second["A"][0][0] == "15.00 ± 5.00" and "Ref" not in second
+    assert first["A"][0][0] == "100" and first["A"][0][-1] == "1" and first["Ref"] == (["5.00"] + NA[1:] + ["1"], True)
+    assert second["A"][0][0] == "15.0 ± 5.0" and "Ref" not in second
     assert first["B"][0] == second["B"][0] == NA + ["0"]
 
 
@@ -140,9 +136,9 @@ def test_render_tables_writes_a_markdown_table_per_task() -> None:
         "t1:", "",
         "| Model | SUM | MSE-D | MSE-P | ADE-P px | seeds |",
         "|---|---|---|---|---|---|",
-        "| A | 12.00 ± 2.00 | 0.6000 ± 0.1000 | 3.00 ± 1.00 | 8.00 ± 1.00 | 2 |",
+        "| A | 12.0 ± 2.0 | 0.600 ± 0.100 | 3.00 ± 1.00 | 8.00 ± 1.00 | 2 |",
         "| B | n/a | n/a | n/a | n/a | 0 |",
-        "| *Ref* (reference) | 20.00 | n/a | n/a | n/a | 1 |",
+        "| *Ref* (reference) | 20.0 | n/a | n/a | n/a | 1 |",
         "",
     ]
 
@@ -158,8 +154,9 @@ def test_rendered_names_are_escaped_for_markdown() -> None:
     assert not any(ln.startswith("### ") and ln != "### T" for ln in lines)
 
 
-@pytest.mark.parametrize("values,want", [([0.5], "0.5000"), ([-3.0, -1.0], "-2.00 ± 1.00"), ([0.99, 1.01], "1.00 ± 0.01"),
-                                         ([0.001, 0.003], "0.0020 ± 0.0010")])
-def test_small_means_keep_four_digits(values, want) -> None:
+@pytest.mark.parametrize("values,want", [([0.5], "0.500"), ([-3.0, -1.0], "-2.00 ± 1.00"), ([0.99, 1.01], "1.00 ± 0.01"),
+                                         ([0.001, 0.003], "0.00200 ± 0.00100"), ([0.0912, 0.0934], "0.0923 ± 0.0011"),
+                                         ([150.0, 160.0], "155 ± 5")])
+def test_means_keep_three_significant_digits(values, want) -> None:
     recs = [_rec("A", s, v) for s, v in enumerate(values)]
     assert _rows(table_blocks(_plan(rows=["A"]), recs)[0])["A"][0][0] == want

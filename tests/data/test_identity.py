@@ -315,7 +315,7 @@ def test_restricted_unpickler_refuses_allocation_bombs(tmp_path: Path) -> None:
 
 
 def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path, tiny_task) -> None:
-    from oostraj_bench.board.leaderboard import render_html
+    from oostraj_bench.board.site import render_html
     from oostraj_bench.data.tasks import default_registry
 
     rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)

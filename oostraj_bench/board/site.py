@@ -1,0 +1,249 @@
+"""The board as one static HTML page, the way a benchmark site reads.
+
+Top to bottom: a sticky navigation bar (the overview, each current task, the paper's tables, the
+deprecated tasks); the overview (models x current tasks, test SUM, the references and floors as
+marked rows); per current task its main table (SUM, its two parts, the future's centre errors,
+minADE-6 and the miss rate where a row has modes), its marks, then the full metrics and the SUM by
+stratum each folded one click away (``<details>``), and its figures; the paper's tables; the
+deprecated tasks folded at the bottom. Every table sits in a horizontally scrolling box and every
+figure is scaled to the page, so that nothing overflows the page's width; headers sort on click.
+Still static: the page and its PNGs, no server.
+"""
+
+from __future__ import annotations
+
+from html import escape
+from pathlib import Path
+
+from oostraj_bench.board.leaderboard import (
+    BELOW_FLOOR, BEST_ATTR, DISTRIBUTION_COLUMNS, INTRO, Board, Row, as_plans, board_cells, board_columns,
+    deprecation, distribution_cells, examples_png, group_rows, horizon_figure, ordered, plan_heading,
+    plan_is_deprecated, row_marks, short_label, strata_table, _label)
+from oostraj_bench.evaluation.results import ResultRecord
+
+_CSS = """
+*{box-sizing:border-box}
+body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0;color:#1d1d1f;line-height:1.45}
+main{max-width:1180px;margin:0 auto;padding:0 1.2em 3em}
+nav{position:sticky;top:0;z-index:2;background:#fff;border-bottom:1px solid #ddd;padding:.5em 1.2em}
+nav ul{list-style:none;margin:0 auto;padding:0;max-width:1180px;display:flex;flex-wrap:wrap;gap:.3em 1em}
+nav a{text-decoration:none;color:#0a58ca;white-space:nowrap;font-size:.92em}
+h1{font-size:1.6em;margin:.8em 0 .3em}
+h2{margin-top:2em;border-bottom:1px solid #eee;padding-bottom:.2em;scroll-margin-top:3.5em}
+section{scroll-margin-top:3.5em}
+p.intro,p.note{color:#444;font-size:.92em}
+.scroll{overflow-x:auto;max-width:100%;margin:.4em 0}
+table{border-collapse:collapse;font-size:.9em}
+th,td{border:1px solid #d8d8d8;padding:3px 8px;text-align:right;white-space:nowrap}
+th{cursor:pointer;background:#f4f4f6;position:relative}
+td.name{text-align:left;white-space:normal;min-width:11em;max-width:20em}
+td.name code{display:block;font-size:.75em;color:#888}
+table.overview th{white-space:normal}
+tr.ref td{color:#666;font-style:italic;background:#fafafa}
+tr.floor td{color:#666;background:#fafafa}
+.best{font-weight:bold}
+.below{color:#b02a37}
+.tag{font-size:.75em;font-style:normal;border-radius:3px;padding:0 .35em;margin-left:.3em;background:#e9ecef;color:#555}
+details{margin:.6em 0}
+summary{cursor:pointer;color:#0a58ca}
+img{max-width:100%;height:auto}
+"""
+
+_SORT_JS = """
+document.querySelectorAll('table.board').forEach(function (t) {
+  t.querySelectorAll('th').forEach(function (th, col) {
+    th.addEventListener('click', function () {
+      var body = t.tBodies[0], rows = Array.from(body.rows);
+      var asc = th.dataset.order !== 'asc';
+      rows.sort(function (a, b) {
+        var x = parseFloat(a.cells[col].dataset.v), y = parseFloat(b.cells[col].dataset.v);
+        if (isNaN(x) || isNaN(y)) { x = a.cells[col].textContent; y = b.cells[col].textContent; }
+        return (x > y ? 1 : x < y ? -1 : 0) * (asc ? 1 : -1);
+      });
+      rows.forEach(function (r) { body.appendChild(r); });
+      t.querySelectorAll('th').forEach(function (h) { delete h.dataset.order; });
+      th.dataset.order = asc ? 'asc' : 'desc';
+    });
+  });
+});
+"""
+
+
+def _v(x: float) -> str:
+    """A sort key for ``data-v`` (NaN sorts as text)."""
+    return f"{x:.6g}"
+
+
+def _row_class(row: Row) -> str:
+    return " class='ref'" if row.reference else " class='floor'" if row.floor else ""
+
+
+def _tag(row: Row) -> str:
+    """The small label after a reference's or a floor's name (the full explanation in the cell's title)."""
+    if row.floor:
+        return "<span class='tag'>floor</span>"
+    if row.reference:
+        untuned = any("parameters" in r.config for r in row.records)
+        return f"<span class='tag'>reference{', untuned' if untuned else ''}</span>"
+    return ""
+
+
+def task_table(rows: list[Row], main: bool) -> str:
+    """One task's table (``main``: the main columns; else every column and the distribution)."""
+    marks = row_marks(rows)
+    headers = [h for _, h in board_columns(rows, main)]
+    if not main:
+        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
+    kind = "main" if main else "full"
+    out = [f"<div class='scroll'><table class='board {kind}'><thead><tr><th>Model</th><th>Seeds</th>"
+           + "".join(f"<th>{escape(h)}</th>" for h in headers) + "</tr></thead><tbody>"]
+    for row, row_cells, syms, tips in zip(rows, board_cells(rows, main), marks.symbols, marks.tips):
+        mark = (f" <span class='mark' title='{escape('; '.join(tips))}'>{escape(' '.join(syms))}</span>"
+                if syms else "")
+        cells = [f"<td class='name' data-v='{escape(row.label)}' title='{escape(_label(row))}'>"
+                 f"{escape(short_label(row.label, row.reference))}{_tag(row)}{mark}<code>{escape(row.model)}</code></td>",
+                 f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
+        cells += [f"<td{BEST_ATTR if best else ''} data-v='{_v(v)}'>{escape(text)}</td>" for v, text, best in row_cells]
+        if not main:
+            cells[3:3] = [f"<td data-v='{_v(v)}'>{escape(text)}</td>" for v, text in distribution_cells(row)]
+        out.append(f"<tr{_row_class(row)}>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table></div>")
+    return "".join(out)
+
+
+def overview_html(boards: list[Board]) -> str:
+    """The overview section: models x current tasks, test SUM (empty string without boards)."""
+    from oostraj_bench.board.overview import overview
+
+    ov = overview(boards)
+    if not ov.rows:
+        return ""
+    head = "".join(f"<th title='{escape(t)}'><a href='#{escape(a)}'>{escape(t.removeprefix('synth-'))}</a></th>"
+                   for t, a in zip(ov.tasks, ov.anchors))
+    out = ["<section id='overview'><h2>Overview</h2>",
+           "<p class='note'>Test SUM of every model on each current task (mean over seeds; each task's table has "
+           f"the intervals). Bold: the task's best submission; {BELOW_FLOOR}: does not beat the task's better floor; "
+           "–: not scored there. References first, then the submissions by mean rank over their tasks, the floors "
+           "last.</p>",
+           f"<div class='scroll'><table class='board overview'><thead><tr><th>Model</th>{head}</tr></thead><tbody>"]
+    for r in ov.rows:
+        tag = {"reference": "<span class='tag'>reference</span>", "floor": "<span class='tag'>floor</span>"}.get(r.kind, "")
+        cls = {"reference": " class='ref'", "floor": " class='floor'"}.get(r.kind, "")
+        cells = []
+        for c in r.cells:
+            attr = " class='best'" if c.best else " class='below'" if c.below_floor else ""
+            mark = f" {BELOW_FLOOR}" if c.below_floor else ""
+            cells.append(f"<td{attr} data-v='{_v(c.value)}'>{escape(c.text)}{mark}</td>")
+        out.append(f"<tr{cls}><td class='name' data-v='{escape(r.label)}' title='{escape(r.label)}'>"
+                   f"{escape(short_label(r.label, r.kind == 'reference'))}{tag}</td>"
+                   + "".join(cells) + "</tr>")
+    out.append("</tbody></table></div></section>")
+    return "\n".join(out)
+
+
+def task_section(board: Board, figures: str | Path | None) -> str:
+    """One task's section: heading, data, main table, marks, the folded full metrics and strata,
+    its figures."""
+    from oostraj_bench.data.tasks import default_registry
+
+    rows = board.rows
+    n_test = rows[0].records[0].n_windows.get("test", 0)
+    reg = default_registry()
+    summary = reg.get(board.task).summary if reg.has(board.task) else ""
+    parts = [f"<section class='task' id='{escape(board.stem)}'><h2>{escape(board.title)}</h2>"]
+    if deprecation(board.task):
+        parts.append(f"<p class='deprecated'><b>Deprecated</b>: {escape(deprecation(board.task))}</p>")
+    parts.append(f"<p class='note'>{escape(summary) + '. ' if summary else ''}Data hash "
+                 f"<code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
+    parts.append(task_table(rows, main=True))
+    marks = row_marks(rows)
+    if marks.notes:
+        parts.append("<p class='note'>" + "<br>".join(escape(n) for n in marks.notes) + "</p>")
+    parts.append("<details><summary>All metrics (SUM distribution, MSE-P future, ADE-D, IoU, minFDE-6)</summary>"
+                 + task_table(rows, main=False) + "</details>")
+    head, body = strata_table(rows)
+    if head:
+        parts.append("<details><summary>SUM by stratum (windows in brackets)</summary><div class='scroll'>"
+                     "<table class='board strata'><thead><tr><th>Model</th>"
+                     + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
+        for name, cells in body:
+            parts.append(f"<tr><td class='name' data-v='{escape(name)}'>{escape(name)}</td>"
+                         + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
+        parts.append("</tbody></table></div></details>")
+    if figures is not None:
+        png = horizon_figure(board.title, rows, Path(figures) / f"{board.stem}-horizon.png")
+        parts.append(f"<p><img src='{escape(png.name)}' alt='{escape(board.title)}: future error by horizon'></p>")
+        ex = examples_png(board.title, rows, figures, stem=board.stem)
+        if ex is not None:
+            parts.append("<details><summary>Example trajectories</summary><p class='note'>Green: true boxes (solid "
+                         "observed, dashed future); grey: the sensor track seen through the true camera; blue: "
+                         f"denoised; red: predicted.</p><p><img class='examples' src='{escape(ex.name)}' "
+                         f"alt='{escape(board.title)}: example trajectories'></p></details>")
+    parts.append("</section>")
+    return "\n".join(parts)
+
+
+def plan_tables_html(plan, records: list[ResultRecord], anchor: str) -> str:
+    """A plan's tables (:func:`oostraj_bench.board.plan_tables.table_blocks`) as a section of
+    sortable HTML tables."""
+    from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
+
+    out = [f"<section id='{escape(anchor)}'><h2>{escape(plan_heading(plan))}</h2>"
+           "<p class='note'>Mean ± standard deviation over seeds.</p>"]
+    for b in table_blocks(plan, records):
+        out.append(f"<h3>{escape(b.title)}</h3>")
+        if b.note:
+            out.append(f"<p class='note'>{escape(b.note)}</p>")
+        for task, rows in b.tasks:
+            out.append(f"<p>{escape(task)}:</p><div class='scroll'><table class='board plan'><thead><tr>"
+                       + "".join(f"<th>{escape(h)}</th>" for h in TABLE_HEADER) + "</tr></thead><tbody>")
+            for name, cells, ref in rows:
+                label = f"{name} (reference)" if ref else name
+                out.append(f"<tr{' class=ref' if ref else ''}><td class='name' data-v='{escape(name)}'>{escape(label)}</td>"
+                           + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
+            out.append("</tbody></table></div>")
+    out.append("</section>")
+    return "\n".join(out)
+
+
+def render_html(records: list[ResultRecord], problems: list[str] | None = None,
+                figures: str | Path | None = None, plan=None) -> str:
+    """The board as one static HTML page (module docstring): ``plan`` is one plan or several
+    whose tables are rendered too; ``figures`` the directory the PNGs are drawn into."""
+    boards = ordered(group_rows(records))
+    current = [b for b in boards if not deprecation(b.task)]
+    old = [b for b in boards if deprecation(b.task)]
+    plans = [p for p in as_plans(plan) if p.tables]
+    new_plans = [p for p in plans if not plan_is_deprecated(p)]
+    old_plans = [p for p in plans if plan_is_deprecated(p)]
+    nav = ["<li><a href='#overview'><b>Overview</b></a></li>"] if current else []
+    nav += [f"<li><a href='#{escape(b.stem)}'>{escape(b.title)}</a></li>" for b in current]
+    nav += [f"<li><a href='#tables-{i}'>Paper's tables{'' if len(new_plans) == 1 else f' ({i + 1})'}</a></li>"
+            for i in range(len(new_plans))]
+    if old or old_plans:
+        nav.append("<li><a href='#deprecated'>Deprecated tasks</a></li>")
+    parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+             f"<title>oostraj-bench leaderboard</title><style>{_CSS}</style></head><body>",
+             "<nav><ul>" + "".join(nav) + "</ul></nav><main>",
+             "<h1>oostraj-bench leaderboard</h1>",
+             "<p class='intro'>Out-of-sight trajectory prediction: where an agent no camera sees will appear in "
+             "the image, from its noisy GPS track and the agents the camera does see. Test SUM (the paper's "
+             "MSE-D + MSE-P) is the headline; lower is better.</p>",
+             f"<details><summary>How to read the board</summary><p class='intro'>{escape(INTRO.replace('`', ''))} "
+             "Hover a name for its full label, a mark for its interval; click a header to sort.</p></details>"]
+    parts.append(overview_html(current))
+    parts += [task_section(b, figures) for b in current]
+    parts += [plan_tables_html(p, records, f"tables-{i}") for i, p in enumerate(new_plans)]
+    if old or old_plans:
+        parts.append(f"<section id='deprecated'><h2>Deprecated tasks</h2><details><summary>{len(old)} deprecated "
+                     "task(s), kept so that their records can be reproduced; not comparable with the current "
+                     "tasks</summary>")
+        parts += [task_section(b, figures) for b in old]
+        parts += [plan_tables_html(p, records, f"old-tables-{i}") for i, p in enumerate(old_plans)]
+        parts.append("</details></section>")
+    if problems:
+        parts.append("<section id='skipped'><h2>Skipped records</h2><ul>"
+                     + "".join(f"<li>{escape(p)}</li>" for p in problems) + "</ul></section>")
+    parts.append(f"</main><script>{_SORT_JS}</script></body></html>")
+    return "\n".join(parts)

@@ -23,7 +23,7 @@ from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError, GenerationError
 
 MODES = ("static", "ego")
-PLACEMENTS = ("junction", "continuous")
+PLACEMENTS = ("junction", "continuous", "fixed")
 
 #: Draws of a val/test pole before a placement that keeps away from every training pole is refused.
 MAX_DRAWS = 200
@@ -39,8 +39,11 @@ class CameraConfig:
     pole stands beside a seeded street of the grid, at a uniform offset along it (clear of the
     junctions by ``lateral_m[1]``), on a seeded side, at a uniform distance in ``lateral_m``
     (min, max) from the street's centreline, looking along the street one way or the other with
-    the same yaw jitter. ``min_separation_m`` and ``min_separation_deg`` (both > 0, continuous
-    placement only): no val/test pole within both of them of a training pole (under the grid's
+    the same yaw jitter. ``placement = "fixed"``: one such pole, drawn once from the task seed,
+    sees every scene of the task, train, val and test alike (the paper's regime, Vi-Fi's one
+    camera: a fixed-camera task exists to break the distinct-camera rule, so it has no
+    separation and no per-scene world transform). ``min_separation_m`` and
+    ``min_separation_deg`` (both > 0, continuous placement only): no val/test pole within both of them of a training pole (under the grid's
     quarter turns; redrawn, else refused). ``ego``: the camera sits ``forward_m`` ahead of a
     vehicle's footprint centre at ``mount_height_m``, along its heading. All are tilted down by
     ``pitch_deg``.

@@ -173,6 +173,11 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     source.check_camera(camera.mode)
     buildings = from_dict(BuildingsConfig, config.get("buildings", {}), "buildings")
     source.check_buildings(buildings.enabled)
+    if camera.placement == "fixed":
+        require(camera.mode == "static" and task.source == "sumo", "camera.placement",
+                "'fixed' only for a static camera on the SUMO grid", camera.placement)
+        require(not task.world_transform, "task.world_transform", "false with camera.placement = 'fixed' (every "
+                "scene is seen by the same pole, in one world frame)", task.world_transform)
     if task.world_transform:
         require(not buildings.enabled, "task.world_transform", "false with buildings (their lots are laid "
                 "out in the grid's axes)", task.world_transform)
@@ -326,7 +331,7 @@ def _planned_pole(junctions: np.ndarray, cfg: GenerationConfig, plan: ScenePlan)
     got = np.asarray(junctions, dtype=np.float64).reshape(-1, 2)
     if got.shape != want.shape or not np.allclose(got, want, atol=0.05):
         raise GenerationError(f"camera: the network's {len(got)} junctions are not the {len(want)} of the grid "
-                              "the pole was placed on (camera.placement = 'continuous')")
+                              f"the pole was placed on (camera.placement = {cfg.camera.placement!r})")
     return np.asarray(plan.pole, dtype=np.float64)
 
 

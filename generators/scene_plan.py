@@ -11,8 +11,9 @@ plan, never on the number of workers.
   own, so no public seed of any task gives them), and so do their poles and world transforms.
 * **Poles** (``[camera] placement = "continuous"``): training scenes first, each a draw of its
   own seeded stream; then each val/test scene draws from its own stream until its pole is not
-  near any training pole (:func:`generators.camera_rig.separated_pole`). Poles are in the street
-  grid's frame.
+  near any training pole (:func:`generators.camera_rig.separated_pole`). ``"fixed"``: one pole,
+  drawn from the task seed's own stream (:func:`fixed_pole`), for every scene (a held-out test
+  seed redraws the test scenes' traffic, not the pole). Poles are in the street grid's frame.
 * **World transforms** (``[task] world_transform = true``): a rotation about the vertical by a
   uniform angle and a translation uniform in ``[-world_shift_m, world_shift_m]`` per axis,
   applied to every position, heading and camera pose of the scene before noise and storage, so
@@ -32,6 +33,8 @@ from oostraj_bench.generators.camera_rig import grid_junctions, separated_pole, 
 CAMERA_TAG = 1
 WORLD_TAG = 2
 HELD_OUT_TAG = 0x7E57
+#: The spawn-key tag of a fixed-camera task's one pole (``[task_seed, FIXED_POLE_TAG]``).
+FIXED_POLE_TAG = 0xF1C5
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,7 @@ def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
     split_of = {i: s for s, ids in splits.items() for i in ids}
     cam = cfg.camera
     continuous = cam.mode == "static" and cam.placement == "continuous"
+    fixed = fixed_pole(cfg) if cam.mode == "static" and cam.placement == "fixed" else None
     if continuous:
         junctions = grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length)
         streets = street_segments(junctions, cfg.sumo.grid_length)
@@ -120,7 +124,7 @@ def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
         held = test_seed is not None and split == "test"
         base = [test_seed, i, HELD_OUT_TAG] if held else [seed, i]
         sim = held_out_scene_seed(test_seed, i) if held else scene_seed(seed, i)
-        pole = None
+        pole = fixed
         if continuous:
             rng = _stream(base, CAMERA_TAG)
             draw = lambda: street_pole(streets, cam, rng)  # noqa: E731 - one stream per scene
@@ -135,6 +139,15 @@ def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
         world = draw_transform(_stream(base, WORLD_TAG), cfg.task.world_shift_m) if cfg.task.world_transform else None
         plans[i] = ScenePlan(i, split, sim, pole, world, held)
     return tuple(plans[i] for i in range(cfg.task.n_scenes))
+
+
+def fixed_pole(cfg) -> tuple[float, float, float]:
+    """The one pole ``(x, y, yaw)`` (metres, radians, the street grid's frame) of a fixed-camera
+    task (``camera.placement = "fixed"``): a street pole drawn from the task seed's own stream."""
+    junctions = grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length)
+    rng = _stream([cfg.task.seed], FIXED_POLE_TAG)
+    pole = street_pole(street_segments(junctions, cfg.sumo.grid_length), cfg.camera, rng)
+    return tuple(float(v) for v in pole)
 
 
 def grid_centre(cfg) -> np.ndarray:

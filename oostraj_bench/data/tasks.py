@@ -35,6 +35,9 @@ class TaskSpec:
     (a name of :data:`oostraj_bench.datasets.registry.IMPORTERS`: ``oostraj import IMPORTER``) and
     passes with ``--data``. ``deprecated``: why the task should no longer be used ("" for a
     current task); a deprecated task stays registered so that its records can be reproduced.
+    ``fixed_camera``: every scene is seen by the same camera, train and test alike (the paper's
+    regime); the board declares it so, and the task is exempt from the distinct-camera rule,
+    which it exists to break.
     """
 
     id: str
@@ -43,6 +46,7 @@ class TaskSpec:
     producer: str = "generators.pipeline:generate"
     deprecated: str = ""
     importer: str = ""
+    fixed_camera: bool = False
 
 
 #: The data producer of synthetic task configs.
@@ -65,6 +69,10 @@ _BUILTIN = (
     TaskSpec("synth-urban-static-v2-mini",
              "a small synth-urban-static-v2 for the demo and the tests (seconds to generate)",
              "generators/configs/synth-urban-static-v2-mini.toml"),
+    TaskSpec("synth-urban-static-fixed-v2",
+             "the paper's regime: every scene, train and test alike, seen by the same pole beside a street; "
+             "leak-free val/test windows; fixed-camera (exempt from the distinct-camera rule, which it exists "
+             "to break)", "generators/configs/synth-urban-static-fixed-v2.toml", fixed_camera=True),
     TaskSpec("synth-urban-masked-v2",
              "the paper's masked protocol on denser, longer SUMO grid scenes: a visible target is masked; "
              "a target is never context in an overlapping val/test window",

@@ -292,6 +292,20 @@ def deprecation(task: str) -> str:
     return reg.get(task).deprecated if reg.has(task) else ""
 
 
+#: What the board says of a fixed-camera task (:attr:`~oostraj_bench.data.tasks.TaskSpec.fixed_camera`).
+FIXED_CAMERA_NOTE = ("Fixed camera: every scene, train and test alike, is seen by the same pole (the paper's regime, "
+                     "as Vi-Fi's one camera); exempt from the distinct-camera rule, which this task exists to break. "
+                     "A model may memorise the camera here; compare it with the other tasks to see how much it did.")
+
+
+def fixed_camera(task: str) -> bool:
+    """Whether ``task`` is registered as a fixed-camera task."""
+    from oostraj_bench.data.tasks import default_registry
+
+    reg = default_registry()
+    return reg.has(task) and reg.get(task).fixed_camera
+
+
 def ordered(boards: list[Board]) -> list[Board]:
     """Current tasks' tables first, deprecated ones after; within each, registered tasks in the
     registry's order (the static task first, the highway last), then any other task by name."""
@@ -493,7 +507,8 @@ def _md_overview(boards: list[Board]) -> list[str]:
     lines = ["## Overview", "", "Test SUM of every model on each current task (mean over seeds; the task's table has "
              "the intervals). Bold: the task's best submission; ▼: does not beat the task's better floor; –: not "
              "scored there. References first, then submissions by mean rank, floors last.", "",
-             "| Model | " + " | ".join(f"[{md_escape(t)}](#{a})" for t, a in zip(ov.tasks, ov.anchors)) + " |",
+             "| Model | " + " | ".join(f"[{md_escape(t)}](#{a})" + (" (fixed camera)" if fixed_camera(i) else "")
+                                       for t, a, i in zip(ov.tasks, ov.anchors, ov.ids)) + " |",
              "|---|" + "---|" * len(ov.tasks)]
     for r in ov.rows:
         name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*"}.get(r.kind, "")
@@ -526,6 +541,8 @@ def render_markdown(records: list[ResultRecord], problems: list[str] | None = No
         lines += [f"## {task}", ""]
         if deprecation(board.task):
             lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
+        if fixed_camera(board.task):
+            lines += [f"**{md_escape(FIXED_CAMERA_NOTE)}**", ""]
         lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
         lines += _md_table(rows, main=True) + [""]
         marks = row_marks(rows)

@@ -38,11 +38,12 @@ class OverviewRow:
 
 @dataclass(frozen=True)
 class Overview:
-    """The overview table: the tasks (columns, with their boards' anchors) and the rows."""
+    """The overview table: the tasks (columns: their tables' titles, task ids and anchors) and the rows."""
 
     tasks: tuple[str, ...]
     anchors: tuple[str, ...]
     rows: tuple[OverviewRow, ...]
+    ids: tuple[str, ...] = ()
 
 
 _KIND_ORDER = {"reference": 0, "submission": 1, "floor": 2}
@@ -74,4 +75,4 @@ def overview(boards: list[Board]) -> Overview:
 
     rows = tuple(OverviewRow(label, kinds[label], tuple(by_label[label].get(j, _MISSING) for j in range(len(boards))))
                  for label in sorted(by_label, key=order))
-    return Overview(tuple(b.title for b in boards), tuple(b.stem for b in boards), rows)
+    return Overview(tuple(b.title for b in boards), tuple(b.stem for b in boards), rows, tuple(b.task for b in boards))

@@ -16,8 +16,8 @@ from html import escape
 from pathlib import Path
 
 from oostraj_bench.board.leaderboard import (
-    BELOW_FLOOR, BEST_ATTR, DISTRIBUTION_COLUMNS, INTRO, Board, Row, as_plans, board_cells, board_columns,
-    deprecation, distribution_cells, examples_png, group_rows, horizon_figure, ordered, plan_heading,
+    BELOW_FLOOR, BEST_ATTR, DISTRIBUTION_COLUMNS, FIXED_CAMERA_NOTE, INTRO, Board, Row, as_plans, board_cells, board_columns,
+    deprecation, distribution_cells, examples_png, fixed_camera, group_rows, horizon_figure, ordered, plan_heading,
     plan_is_deprecated, row_marks, short_label, strata_table, _label)
 from oostraj_bench.evaluation.results import ResultRecord
 
@@ -118,8 +118,9 @@ def overview_html(boards: list[Board]) -> str:
     ov = overview(boards)
     if not ov.rows:
         return ""
-    head = "".join(f"<th title='{escape(t)}'><a href='#{escape(a)}'>{escape(t.removeprefix('synth-'))}</a></th>"
-                   for t, a in zip(ov.tasks, ov.anchors))
+    head = "".join(f"<th title='{escape(t)}'><a href='#{escape(a)}'>{escape(t.removeprefix('synth-'))}</a>"
+                   + ("<span class='tag'>fixed camera</span>" if fixed_camera(i) else "") + "</th>"
+                   for t, a, i in zip(ov.tasks, ov.anchors, ov.ids))
     out = ["<section id='overview'><h2>Overview</h2>",
            "<p class='note'>Test SUM of every model on each current task (mean over seeds; each task's table has "
            f"the intervals). Bold: the task's best submission; {BELOW_FLOOR}: does not beat the task's better floor; "
@@ -153,6 +154,8 @@ def task_section(board: Board, figures: str | Path | None) -> str:
     parts = [f"<section class='task' id='{escape(board.stem)}'><h2>{escape(board.title)}</h2>"]
     if deprecation(board.task):
         parts.append(f"<p class='deprecated'><b>Deprecated</b>: {escape(deprecation(board.task))}</p>")
+    if fixed_camera(board.task):
+        parts.append(f"<p class='fixed'><b>{escape(FIXED_CAMERA_NOTE)}</b></p>")
     parts.append(f"<p class='note'>{escape(summary) + '. ' if summary else ''}Data hash "
                  f"<code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
     parts.append(task_table(rows, main=True))

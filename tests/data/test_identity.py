@@ -327,3 +327,18 @@ def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path,
     v1 = md[md.index("## synth-urban-static-v1"):]
     assert v1.splitlines()[2].startswith("**Deprecated**:") and "**Deprecated**" not in md[:md.index("## synth-urban-static-v1")]
     assert "<p class='deprecated'><b>Deprecated</b>" in render_html(recs)
+
+
+def test_a_fixed_camera_task_is_declared_on_the_board(tiny_task) -> None:
+    from oostraj_bench.board.leaderboard import FIXED_CAMERA_NOTE
+    from oostraj_bench.board.site import render_html
+
+    rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)
+    recs = [_record(rec, task="synth-urban-static-fixed-v2"), _record(rec, task="synth-urban-static-v2")]
+    md = render_markdown(recs)
+    fixed = md[md.index("## synth-urban-static-fixed-v2"):]
+    assert f"**{FIXED_CAMERA_NOTE}**" in fixed and FIXED_CAMERA_NOTE not in md[md.index("## synth-urban-static-v2"):
+                                                                               md.index("## synth-urban-static-fixed-v2")]
+    assert "[synth-urban-static-fixed-v2](#synth-urban-static-fixed-v2) (fixed camera)" in md
+    html = render_html(recs)
+    assert html.count("<span class='tag'>fixed camera</span>") == 1 and html.count("<p class='fixed'>") == 1

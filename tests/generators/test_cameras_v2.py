@@ -278,3 +278,58 @@ def test_a_window_spec_no_scene_can_satisfy_is_refused_at_generation(tmp_path: P
     assert [p.name for p in out.iterdir()] == ["kept"], "what was at --out is left as it was"
     assert [p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == ["impossible"], \
         "no work directory, no temporary"
+
+
+# --- the fixed-camera variant (issue 15): one pole for every scene --------------------------------
+
+FIXED_TINY = copy.deepcopy(TINY_CONFIG)
+FIXED_TINY["task"].update(name="tiny-fixed-test", n_scenes=4, split_fractions=[0.5, 0.25, 0.25])
+FIXED_TINY["camera"] = {"placement": "fixed", "yaw_jitter_deg": 30.0}
+
+
+def test_a_fixed_camera_task_plans_one_pole_for_every_scene_and_split() -> None:
+    cfg, plans = _plans(FIXED_TINY)
+    assert {p.split for p in plans} == {"train", "val", "test"}
+    poles = {p.pole for p in plans}
+    assert len(poles) == 1 and None not in poles and all(p.world is None for p in plans)
+    (pole,) = poles
+    streets = street_segments(grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length), cfg.sumo.grid_length)
+    a, b = streets[:, 0], streets[:, 1]
+    along = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    rel = np.asarray(pole[:2]) - a
+    side = np.abs(rel[:, 0] * along[:, 1] - rel[:, 1] * along[:, 0])   # distance from each street's line
+    assert (side >= 5.5 - 1e-9).all() and np.isclose(side, np.clip(side, 5.5, 9.0)).any()
+    # the held-out seed redraws the test scenes' traffic, never the pole
+    _, held = _plans(FIXED_TINY, test_seed=MADE_UP_SEED)
+    assert {p.pole for p in held} == poles and [p.sim_seed for p in held] != [p.sim_seed for p in plans]
+    # another task seed: another pole
+    other = copy.deepcopy(FIXED_TINY)
+    other["task"]["seed"] = FIXED_TINY["task"]["seed"] + 1
+    assert {p.pole for p in _plans(other)[1]} != poles
+
+
+@pytest.mark.parametrize("change,where", [
+    (lambda c: c["task"].update(world_transform=True), "task.world_transform"),
+    (lambda c: c["camera"].update(min_separation_m=10.0, min_separation_deg=20.0), "camera.min_separation_m"),
+    (lambda c: c["camera"].update(mode="ego"), "camera.placement"),
+])
+def test_a_fixed_camera_refuses_what_would_move_it(change, where) -> None:
+    config = copy.deepcopy(FIXED_TINY)
+    change(config)
+    with pytest.raises(ConfigError, match=f"^{where}: "):
+        parse_config(config)
+
+
+def test_the_fixed_camera_task_is_declared_and_is_the_only_one() -> None:
+    from oostraj_bench.data.tasks import default_registry, read_task_config
+
+    reg = default_registry()
+    for tid in reg.registration_order():
+        spec = reg.get(tid)
+        if not spec.producer:
+            continue
+        placement = read_task_config(spec).get("camera", {}).get("placement")
+        assert spec.fixed_camera == (placement == "fixed"), tid
+    spec = reg.get("synth-urban-static-fixed-v2")
+    cfg = parse_config(read_task_config(spec))
+    assert spec.fixed_camera and not spec.deprecated and cfg.windows.leak_free and not cfg.task.world_transform

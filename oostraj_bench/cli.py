@@ -122,7 +122,8 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
     n = run_plan(plan, args.results, data, set(args.only.split(",")) if args.only else None,
                  progress=not args.no_progress, n_boot=args.n_boot, bootstrap_seed=args.bootstrap_seed,
                  tasks=set(args.tasks.split(",")) if args.tasks else None, workers=args.workers,
-                 threads=args.threads, **backend)
+                 threads=args.threads, checkpoints=args.checkpoints,
+                 keep=set(args.keep.split(",")) if args.keep else None, **backend)
     print(f"{n} evaluations run; the others already had records in {args.results}")
     return 0
 
@@ -531,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "task's data is not cached); the records do not depend on it")
     s.add_argument("--threads", type=int, default=1, help="torch threads of every fit (default 1; part of what "
                    "makes a record reproducible, noted in it)")
+    s.add_argument("--keep", help="comma-separated model names of the plan whose seed-0 fits are kept as "
+                   "checkpoints (with --checkpoints); an entry whose checkpoint is missing is refitted")
+    s.add_argument("--checkpoints", help="directory of the kept checkpoints: DIR/TASK/NAME (with --keep)")
     _backend_args(s, "the fits", "the driver writes the records, the same either way")
     _bootstrap_args(s)
     _progress_arg(s)

@@ -134,8 +134,14 @@ def train(task: TaskData, model_spec: str, out: str | Path, config: dict[str, An
     config = dict(config or {})
     model_spec = canonical_model(model_spec)
     model, timing = fit_model(task, model_spec, config, seed)
+    return keep_checkpoint(task, model, model_spec, config, seed, timing, out, overwrite)
+
+
+def keep_checkpoint(task: TaskData, model: Any, model_spec: str, config: dict[str, Any], seed: int,
+                    timing: dict[str, float], out: str | Path, overwrite: bool = False) -> CheckpointMeta:
+    """Keep the fitted ``model`` as the checkpoint directory ``out`` (written atomically)."""
     supports_checkpoints(model, model_spec)
-    meta = CheckpointMeta(model_spec, config, int(seed), task.task, task.dataset.meta.content_hash, timing)
+    meta = CheckpointMeta(model_spec, dict(config), int(seed), task.task, task.dataset.meta.content_hash, dict(timing))
     try:
         with atomic_directory(out, overwrite=overwrite) as tmp:
             call_model(model_spec, "save", model.save, tmp)
@@ -342,11 +348,14 @@ def evaluate(
     reference: bool = False,
     checkpoint: str | Path | None = None,
     bootstrap_seed: int | None = None,
+    keep: str | Path | None = None,
 ) -> ResultRecord:
     """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test.
 
     With ``checkpoint``, the model kept there by :func:`train` is loaded instead of fitted (its
-    own config and seed are used; ``model_spec``, if given, must match it). ``bootstrap_seed``
+    own config and seed are used; ``model_spec``, if given, must match it). With ``keep`` (a
+    directory), the fitted model is kept there as a checkpoint before it predicts (replacing one
+    there), so that ``evaluate --checkpoint`` scores this record's very model. ``bootstrap_seed``
     seeds the intervals (default :data:`DEFAULT_BOOTSTRAP_SEED`, whatever the run seed).
     """
     bootstrap_seed = DEFAULT_BOOTSTRAP_SEED if bootstrap_seed is None else bootstrap_seed
@@ -360,6 +369,8 @@ def evaluate(
             raise TaskError("evaluate: give --model or --checkpoint")
         config = dict(config or {})
         model, timing = fit_model(task, model_spec, config, seed)
+        if keep is not None:
+            keep_checkpoint(task, model, model_spec, config, seed, timing, keep, overwrite=True)
     pred, pred_timing, protocol = predict_per_window(model, model_spec, task.test.inputs, seed,
                                                      task.dataset.meta.content_hash)
     timing.update(pred_timing)

@@ -24,6 +24,7 @@ from typing import Any, Callable
 from oostraj_bench.evaluation.plan import Plan
 from oostraj_bench.evaluation.results import ResultRecord, read_record, record_filename, write_record
 from oostraj_bench.infra.errors import ConfigError, DataError, OostrajError
+from oostraj_bench.infra.names import canonical_model, slugify
 
 BACKENDS = ("local", "ray")
 DEFAULT_THREADS = 1
@@ -32,7 +33,7 @@ DEFAULT_THREADS = 1
 @dataclasses.dataclass(frozen=True)
 class PlanJob:
     """One fit of a plan: ``model`` (``module:Class``) with ``config`` and ``seed`` on ``task``, whose
-    record is ``name``'s and goes to ``path``."""
+    record is ``name``'s and goes to ``path``; ``checkpoint``: where the fitted model is kept (or None)."""
 
     task: str
     data: str | None
@@ -41,6 +42,7 @@ class PlanJob:
     config: dict[str, Any]
     seed: int
     path: Path
+    checkpoint: Path | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +71,7 @@ def fit_job(task: Any, job: PlanJob, settings: FitSettings) -> ResultRecord:
 
     with torch_threads(settings.threads):
         rec = evaluate(task, job.model, job.config, seed=job.seed, name=job.name, n_boot=settings.n_boot,
-                       bootstrap_seed=settings.bootstrap_seed)
+                       bootstrap_seed=settings.bootstrap_seed, keep=job.checkpoint)
     return dataclasses.replace(rec, extra={**rec.extra, "torch_threads": settings.threads})
 
 
@@ -142,10 +144,34 @@ def _run_ray(ray, jobs: list[PlanJob], task: Any, settings: FitSettings, done: C
         del ref
 
 
+#: The seed whose fits ``run-plan --keep`` keeps as checkpoints (one published model per entry).
+KEPT_SEED = 0
+
+
+def checkpoint_dir(checkpoints: str | Path, task: str, name: str) -> Path:
+    """Where ``run-plan --checkpoints DIR --keep NAME`` keeps ``name``'s seed-0 model on ``task``."""
+    return Path(checkpoints) / task / slugify(name)
+
+
+def has_checkpoint(path: Path, task_hash: str, model: str, config: dict[str, Any], seed: int) -> bool:
+    """Whether ``path`` holds a checkpoint of ``model`` with ``config`` and ``seed`` on the data ``task_hash``."""
+    from oostraj_bench.evaluation.checkpoint import read_meta
+
+    try:
+        meta = read_meta(path)
+    except DataError:
+        return False
+    return (meta.task_hash, meta.model, meta.config, meta.seed) == (task_hash, canonical_model(model), config, seed)
+
+
 def plan_jobs(plan: Plan, results: str | Path, hashes: dict[str, str], data: dict[str, str],
-              only: set[str] | None = None) -> list[PlanJob]:
+              only: set[str] | None = None, checkpoints: str | Path | None = None,
+              keep: set[str] | None = None) -> list[PlanJob]:
     """The jobs of ``plan`` on the tasks of ``hashes`` (task id -> the content hash of its data)
-    that lack a valid record in ``results``, task by task in the plan's order."""
+    that lack a valid record in ``results``, task by task in the plan's order. With
+    ``checkpoints``, the seed-0 fit of every model named in ``keep`` keeps its model there
+    (:func:`checkpoint_dir`), and is a job also where its record exists but its checkpoint does
+    not (the refit rewrites the record, so record and checkpoint are one model)."""
     jobs = []
     for task_id in plan.tasks:
         if task_id not in hashes:
@@ -155,15 +181,19 @@ def plan_jobs(plan: Plan, results: str | Path, hashes: dict[str, str], data: dic
                 continue
             for seed in plan.seeds_of(m):
                 path = Path(results) / record_filename(task_id, m.name, m.config, seed, hashes[task_id])
-                if not has_record(path, hashes[task_id]):
-                    jobs.append(PlanJob(task_id, data.get(task_id), m.name, m.model, dict(m.config), seed, path))
+                ck = (checkpoint_dir(checkpoints, task_id, m.name)
+                      if checkpoints is not None and keep and m.name in keep and seed == KEPT_SEED else None)
+                missing = ck is not None and not has_checkpoint(ck, hashes[task_id], m.model, dict(m.config), seed)
+                if missing or not has_record(path, hashes[task_id]):
+                    jobs.append(PlanJob(task_id, data.get(task_id), m.name, m.model, dict(m.config), seed, path, ck))
     return jobs
 
 
 def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None, only: set[str] | None = None,
              progress: bool = True, n_boot: int = 1000, log=print, tasks: set[str] | None = None,
              workers: int = 1, bootstrap_seed: int | None = None, backend: str = "local",
-             ray_address: str | None = None, threads: int = DEFAULT_THREADS) -> int:
+             ray_address: str | None = None, threads: int = DEFAULT_THREADS, checkpoints: str | Path | None = None,
+             keep: set[str] | None = None) -> int:
     """Evaluate every (task, model, seed) of ``plan`` that has no valid record for the task's data
     in ``results``; return how many were evaluated.
 
@@ -175,6 +205,8 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         backend: ``local`` (this process, or worker processes) or ``ray``.
         ray_address: the Ray cluster to join (``backend = "ray"`` only; None: a local Ray).
         threads: torch intra-op threads of every fit (recorded as ``extra.torch_threads``).
+        checkpoints, keep: keep the seed-0 models of the entries named in ``keep`` under
+            ``checkpoints`` (:func:`plan_jobs`); with Ray, every worker must see that directory.
     """
     from oostraj_bench.evaluation.harness import load_task
     from oostraj_bench.infra.progress import progress_bar
@@ -192,6 +224,14 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         bad = sorted(only - {m.name for m in plan.models})
         if bad:
             raise ConfigError(f"--only {bad[0]!r}: not a model of the plan")
+    if bool(keep) != (checkpoints is not None):
+        raise ConfigError("--keep NAMES and --checkpoints DIR go together (the models to keep, and where)")
+    if keep:
+        bad = sorted(keep - {m.name for m in plan.models})
+        if bad:
+            raise ConfigError(f"--keep {bad[0]!r}: not a model of the plan")
+        if not any(KEPT_SEED in plan.seeds_of(m) for m in plan.models if m.name in keep):
+            raise ConfigError(f"--keep: no kept model has seed {KEPT_SEED} in the plan (only seed {KEPT_SEED} is kept)")
     if tasks:
         bad = sorted(tasks - set(plan.tasks))
         if bad:
@@ -214,7 +254,7 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
             if tasks and task_id not in tasks:
                 continue
             task = load_task(task_id, data=data.get(task_id), progress=progress, workers=workers)
-            jobs = plan_jobs(plan, results, {task_id: task.dataset.meta.content_hash}, data, only)
+            jobs = plan_jobs(plan, results, {task_id: task.dataset.meta.content_hash}, data, only, checkpoints, keep)
             if not jobs:
                 continue
             bar.total += len(jobs)

@@ -177,3 +177,43 @@ def test_ray_address_needs_the_ray_backend(tiny_dataset: Path, tmp_path: Path) -
                    "--ray-address", "127.0.0.1:1", "--no-progress", env=dict(os.environ))
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == ["oostraj: error: --ray-address: only with --backend ray"]
+
+
+# --- kept checkpoints: the board's model, published (issue 15 item 5) ------------------------------
+
+
+def test_kept_checkpoints_score_exactly_their_records(tiny_dataset: Path, tmp_path: Path, here_records) -> None:
+    """``--keep OOSTraj`` keeps the seed-0 model; ``evaluate --checkpoint`` on it gives that
+    record's scores exactly; records that exist without a checkpoint are refitted (so record and
+    checkpoint are one model), and a rerun with both in place fits nothing."""
+    from oostraj_bench.evaluation.harness import evaluate, load_task
+    from oostraj_bench.evaluation.results import read_record
+    from oostraj_bench.evaluation.run_plan import checkpoint_dir
+
+    res, cks = tmp_path / "res", tmp_path / "ck"
+    data = {"tiny-test": str(tiny_dataset)}
+    plan = parse_plan(copy.deepcopy(PLAN))
+    assert run_plan(plan, res, data, progress=False, n_boot=20, log=lambda *_: None) == 4
+    # records in place, no checkpoint: only the kept entry's seed-0 fit runs again
+    lines: list[str] = []
+    assert run_plan(plan, res, data, progress=False, n_boot=20, log=lines.append, checkpoints=cks,
+                    keep={"OOSTraj"}) == 1
+    assert len(lines) == 1 and "OOSTraj seed 0" in lines[0]
+    ck = checkpoint_dir(cks, "tiny-test", "OOSTraj")
+    assert (ck / "checkpoint.json").is_file() and not checkpoint_dir(cks, "tiny-test", "Floor").exists()
+    assert _normalised(res) == here_records                # the refit is the same model: the same record
+    assert run_plan(plan, res, data, progress=False, n_boot=20, log=lambda *_: None, checkpoints=cks,
+                    keep={"OOSTraj"}) == 0
+    rec = read_record(next(res.glob("tiny-test__OOSTraj__*seed0.json")))
+    again = evaluate(load_task("tiny-test", data=str(tiny_dataset), progress=False), None, checkpoint=ck,
+                     name="OOSTraj", n_boot=20)
+    assert again.score.as_dict() == rec.score.as_dict() and again.config == rec.config and again.seed == 0
+
+
+@pytest.mark.parametrize("kw, match", [({"keep": {"OOSTraj"}}, "--keep NAMES and --checkpoints DIR go together"),
+                                       ({"keep": {"Nope"}, "checkpoints": "ck"}, "--keep 'Nope': not a model")])
+def test_bad_keep_settings_are_refused(tiny_dataset: Path, tmp_path: Path, kw: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        run_plan(parse_plan(copy.deepcopy(PLAN)), tmp_path / "res", {"tiny-test": str(tiny_dataset)},
+                 progress=False, log=lambda *_: None, **kw)
+    assert not (tmp_path / "res").exists()

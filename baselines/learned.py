@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from oostraj_bench.baselines.nets import Shape, TwoStageNet, VanillaNet, ViTagNet, Width
-from oostraj_bench.baselines.tensors import Normaliser, denormalise_boxes, fit_normaliser, make_batch
+from oostraj_bench.baselines.tensors import ORIGINS, Normaliser, denormalise_boxes, fit_normaliser, make_batch
 from oostraj_bench.baselines.training import TrainConfig, TrainLog, predict, train
 from oostraj_bench.baselines.vpd import VPP_FORMS, OOSTrajNet
 from oostraj_bench.infra.atomic import write_bytes_atomic, write_text_atomic
@@ -39,7 +39,17 @@ BACKBONES = ("lstm", "gru", "rnn", "transformer")
 
 
 class LearnedModel:
-    """Shared fit / predict / save / load; subclasses build their network in :meth:`build`."""
+    """Shared fit / predict / save / load; subclasses build their network in :meth:`build`.
+
+    Of the shared keywords, two decide what a network can learn: ``augment`` (default true)
+    rotates every training batch's sensor positions about the window origin
+    (:func:`baselines.training.rotate_world`), and ``origin`` (default ``window``) takes them
+    relative to each window's own origin; together they make the network read the camera from the
+    context pairs, as the v2 tasks (a camera per scene, a world frame per scene) require.
+    ``origin = "global"`` with ``augment = false`` gives the paper's inputs: positions in one
+    frame for the whole task, which a network can map to pixels by heart where the camera never
+    moves (the fixed-camera task), and which mean nothing where each scene has its own frame.
+    """
 
     #: whether the network reads the context pairs (a task without any is refused)
     needs_context = True
@@ -47,12 +57,15 @@ class LearnedModel:
     def __init__(self, *, d_model: int = 64, layers: int = 2, heads: int = 4, ff: int = 128, dropout: float = 0.1,
                  token_stride: int = 10, epochs: int = 30, batch_size: int = 64, lr: float = 1e-3,
                  lr_decay: float = 0.9, weight_decay: float = 5e-4, patience: int = 4, max_minutes: float = 10.0,
-                 device: str = "auto", grad_clip: float = 1.0, augment: bool = True, seed: int = 0,
-                 progress: bool = True) -> None:
+                 device: str = "auto", grad_clip: float = 1.0, augment: bool = True, origin: str = "window",
+                 seed: int = 0, progress: bool = True) -> None:
         if d_model % heads:
             raise ConfigError(f"d_model {d_model} must be a multiple of heads {heads}")
         if token_stride < 1:
             raise ConfigError(f"token_stride: expected an integer >= 1, got {token_stride!r}")
+        if origin not in ORIGINS:
+            raise ConfigError(f"origin: expected one of {ORIGINS}, got {origin!r}")
+        self.origin = origin
         self.width = Width(d_model, layers, heads, ff, dropout)
         self.token_stride = token_stride
         self.train_cfg = TrainConfig(epochs, batch_size, lr, lr_decay, weight_decay, patience, max_minutes,
@@ -71,6 +84,11 @@ class LearnedModel:
         """The model-specific settings (stored in the checkpoint)."""
         return {}
 
+    def settings(self) -> dict[str, Any]:
+        """What a checkpoint must match: :meth:`describe`, and the sensor origin where it is not
+        the default per-window one."""
+        return {**self.describe(), **({"origin": self.origin} if self.origin != "window" else {})}
+
     # -- protocol ---------------------------------------------------------------------------
     def fit(self, train_set: WindowSet, val: WindowSet | None = None) -> None:
         """Fit the normaliser and the network on the training split, stopping early on ``val``."""
@@ -78,7 +96,7 @@ class LearnedModel:
         if self.needs_context and not train_set.inputs.context_mask.any():
             raise ModelError(f"{name}: the training windows have no context agents; the model needs in-view "
                              "(sensor, box) pairs (give the task windows.min_context >= 1)")
-        self.norm = fit_normaliser(train_set.inputs)
+        self.norm = fit_normaliser(train_set.inputs, self.origin)
         tr = make_batch(train_set.inputs, self.norm, train_set.truth)
         va = make_batch(val.inputs, self.norm, val.truth) if val is not None and len(val) else None
         T, Tp = train_set.inputs.target_sensor.shape[1], train_set.inputs.horizon
@@ -109,7 +127,7 @@ class LearnedModel:
         torch.save({k: v.detach().cpu() for k, v in self.net.state_dict().items()}, buf)
         write_bytes_atomic(d / "weights.pt", buf.getvalue())
         meta = {"class": type(self).__name__, "shape": vars(self.shape), "normaliser": self.norm.to_json(),
-                "settings": self.describe(), "train_log": self.log.to_json()}
+                "settings": self.settings(), "train_log": self.log.to_json()}
         write_text_atomic(d / "model.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
 
     def load(self, directory: str | Path) -> None:
@@ -125,8 +143,8 @@ class LearnedModel:
             raise ModelError(f"{d}: unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
         if meta.get("class") != name:
             raise ModelError(f"{d}: checkpoint of model {meta.get('class')!r}, not {name!r}")
-        if meta.get("settings") != self.describe():
-            raise ModelError(f"{d}: checkpoint settings {meta.get('settings')} differ from this config's {self.describe()}")
+        if meta.get("settings") != self.settings():
+            raise ModelError(f"{d}: checkpoint settings {meta.get('settings')} differ from this config's {self.settings()}")
         self.shape = Shape(**meta["shape"])
         self.norm = Normaliser.from_json(meta["normaliser"])
         self.net = self.build(self.shape)

@@ -4,7 +4,9 @@ Coordinates seen by the networks:
 
 - **sensor** positions are taken relative to a per-window origin (the mean observed sensor
   position of the context agents, or of the target where a window has none; known at prediction
-  time) and divided by ``sensor_scale`` (metres), fitted on the training split;
+  time), or with ``origin = "global"`` to one origin fitted on the training split (the mean
+  target sensor position: the paper's inputs, which keep where an agent is, what a fixed camera
+  lets a network memorise), and divided by ``sensor_scale`` (metres), fitted on the training split;
 - **boxes** ``[x_min, y_min, w, h]`` are mapped to ``(box - c) / s`` with ``c`` the image centre
   (zero for w, h) and ``s`` half the larger image side, so the image spans [-1, 1] on its long
   axis. The same affine map is used for the loss, so the loss is a mean squared pixel error up
@@ -39,6 +41,13 @@ class Normaliser:
 
     sensor_scale: float
     image_size: tuple[int, int]
+    origin: tuple[float, float] | None = None
+
+    def origins(self, inputs: Inputs) -> np.ndarray:
+        """(B, 2) metres: each window's origin (:func:`window_origin`, or the one fitted ``origin``)."""
+        if self.origin is None:
+            return window_origin(inputs)
+        return np.broadcast_to(np.asarray(self.origin, np.float64), (len(inputs.target_sensor), 2))
 
     @property
     def box_centre(self) -> np.ndarray:
@@ -52,13 +61,18 @@ class Normaliser:
         return max(self.image_size) / 2.0
 
     def to_json(self) -> dict:
-        """The constants as JSON."""
-        return {"sensor_scale": self.sensor_scale, "image_size": list(self.image_size)}
+        """The constants as JSON (``origin`` only where one is fitted)."""
+        out = {"sensor_scale": self.sensor_scale, "image_size": list(self.image_size)}
+        if self.origin is not None:
+            out["origin"] = list(self.origin)
+        return out
 
     @classmethod
     def from_json(cls, d: dict) -> "Normaliser":
         """Inverse of :meth:`to_json`."""
-        return cls(float(d["sensor_scale"]), (int(d["image_size"][0]), int(d["image_size"][1])))
+        origin = d.get("origin")
+        return cls(float(d["sensor_scale"]), (int(d["image_size"][0]), int(d["image_size"][1])),
+                   None if origin is None else (float(origin[0]), float(origin[1])))
 
 
 def window_origin(inputs: Inputs) -> np.ndarray:
@@ -73,11 +87,21 @@ def window_origin(inputs: Inputs) -> np.ndarray:
     return np.where((n > 0)[:, None], ctx, own)
 
 
-def fit_normaliser(inputs: Inputs) -> Normaliser:
-    """Fit the sensor scale on training inputs: the RMS target offset from the window origin."""
-    off = inputs.target_sensor - window_origin(inputs)[:, None, :]
+#: Where the sensor offsets are taken from: each window's own origin, or one for the task.
+ORIGINS = ("window", "global")
+
+
+def fit_normaliser(inputs: Inputs, origin: str = "window") -> Normaliser:
+    """Fit the sensor scale on training inputs: the RMS target offset from the origin (``origin``:
+    ``window``, each window's; ``global``, the mean training target position, fitted here)."""
+    size = tuple(int(v) for v in inputs.image_size)
+    glob = None
+    if origin == "global":
+        glob = tuple(float(v) for v in np.nanmean(inputs.target_sensor.astype(np.float64).reshape(-1, 2), axis=0))
+    norm = Normaliser(1.0, size, glob)
+    off = inputs.target_sensor - norm.origins(inputs)[:, None, :]
     scale = float(np.sqrt(np.mean(off.astype(np.float64) ** 2)))
-    return Normaliser(sensor_scale=max(scale, 1e-3), image_size=tuple(int(v) for v in inputs.image_size))
+    return Normaliser(sensor_scale=max(scale, 1e-3), image_size=size, origin=glob)
 
 
 def type_index(types: np.ndarray) -> np.ndarray:
@@ -141,7 +165,7 @@ def denormalise_boxes(box: np.ndarray, norm: Normaliser) -> np.ndarray:
 
 def make_batch(inputs: Inputs, norm: Normaliser, truth: Truth | None = None) -> Batch:
     """Convert windows into a :class:`Batch` (float32, on the CPU)."""
-    origin = window_origin(inputs)[:, None, :]
+    origin = norm.origins(inputs)[:, None, :]
     tgt = (inputs.target_sensor - origin) / norm.sensor_scale
     mask = inputs.context_mask.astype(bool)
     m = mask[:, :, None, None]

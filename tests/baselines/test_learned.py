@@ -215,3 +215,36 @@ def test_asking_for_cuda_where_there_is_none_is_one_config_error(monkeypatch: py
     with pytest.raises(ConfigError, match="device: 'cuda' was asked for, but torch sees no CUDA device"):
         OOSTraj(device="cuda", **{k: v for k, v in SMALL.items() if k != "device"})
     OOSTraj(device="auto", **SMALL)   # auto falls back to the CPU
+
+
+def test_a_global_origin_keeps_where_the_agents_are(windows, tmp_path: Path) -> None:
+    """``origin = "global"`` (the paper's inputs, for the fixed-camera task): one origin fitted on
+    the training split, so two windows whose agents stand apart see different offsets; the
+    default per-window origin removes that. The origin travels with the checkpoint, and a
+    checkpoint of the one is refused by a config of the other."""
+    from oostraj_bench.baselines.tensors import Normaliser, fit_normaliser, make_batch, window_origin
+
+    train, test = windows
+    g = fit_normaliser(train.inputs, "global")
+    w = fit_normaliser(train.inputs)
+    assert w.origin is None and g.origin is not None
+    np.testing.assert_allclose(g.origin, train.inputs.target_sensor.astype(np.float64).reshape(-1, 2).mean(0), rtol=1e-9)
+    np.testing.assert_allclose(g.origins(test.inputs), np.broadcast_to(g.origin, (len(test), 2)))
+    np.testing.assert_allclose(w.origins(test.inputs), window_origin(test.inputs))
+    bg, bw = make_batch(test.inputs, g), make_batch(test.inputs, w)
+    want = (test.inputs.target_sensor - np.asarray(g.origin)) / g.sensor_scale
+    np.testing.assert_allclose(bg.target.numpy(), want, rtol=1e-5, atol=1e-5)
+    # per window, the offsets' means differ by the window origin: the agents' place is kept only globally
+    shift = (bg.target.mean(1) * g.sensor_scale - bw.target.mean(1) * w.sensor_scale).numpy()
+    np.testing.assert_allclose(shift, window_origin(test.inputs) - np.asarray(g.origin), atol=1e-3)
+    assert Normaliser.from_json(g.to_json()) == g and "origin" not in w.to_json()
+    m = Vanilla(backbone="gru", origin="global", augment=False, **SMALL)
+    m.fit(train)
+    m.save(tmp_path / "ck")
+    again = Vanilla(backbone="gru", origin="global", augment=False, **SMALL)
+    again.load(tmp_path / "ck")
+    np.testing.assert_array_equal(again.predict(test.inputs).future_box, m.predict(test.inputs).future_box)
+    with pytest.raises(ModelError, match="settings"):
+        Vanilla(backbone="gru", **SMALL).load(tmp_path / "ck")
+    with pytest.raises(ConfigError, match="origin: expected one of"):
+        Vanilla(origin="scene")

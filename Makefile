@@ -50,7 +50,9 @@ bench-paper: $(STAMP)
 # Regenerate the published board. The v2 tasks (issue 11: leak-free windows, per-window protocol,
 # distinct cameras): the floors, the geometric baselines and the default OOSTraj (3 seeds) of
 # baselines/configs/board_v2.toml, and the moving-camera v2 tasks (issue 12: ego inputs) with
-# baselines/configs/board_ego_v2.toml, then the paper's Tables 1-3 on the five v2 tasks
+# baselines/configs/board_ego_v2.toml (keeping the seed-0 OOSTraj and RigPose models in
+# leaderboard/checkpoints), Table 1 on the fixed-camera task (paper_table1_fixed.toml), then the
+# paper's Tables 1-3 on the five v2 tasks
 # (baselines/configs/paper_tables_v2.toml: 54 fits per task, days of CPU on two cores; resumable:
 # entries with a record for the task's current data are skipped), then the true-camera reference
 # of each task; the v1 records stay on the board, deprecated and folded. `make leaderboard-v1`
@@ -58,18 +60,21 @@ bench-paper: $(STAMP)
 V2_PLAN := baselines/configs/board_v2.toml
 EGO_PLAN := baselines/configs/board_ego_v2.toml
 V2_TASKS := synth-urban-static-v2 synth-urban-masked-v2 synth-urban-static-calib-v2 synth-urban-ego-v2 \
-	synth-highway-ego-v2
+	synth-highway-ego-v2 synth-urban-static-fixed-v2
 PLAN := baselines/configs/paper_tables.toml
 TABLES_V2 := baselines/configs/paper_tables_v2.toml
+TABLE1_FIXED := baselines/configs/paper_table1_fixed.toml
+CHECKPOINTS := --checkpoints leaderboard/checkpoints --keep
 leaderboard: $(STAMP)
-	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2
-	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2
+	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
+	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj
+	$(BIN)/oostraj run-plan $(TABLE1_FIXED) --results leaderboard/results --workers 2
 	$(BIN)/oostraj run-plan $(TABLES_V2) --results leaderboard/results --workers 2
 	for t in $(V2_TASKS); do \
 		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
 	done
 	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
-		--plan $(TABLES_V2) --plan $(PLAN)
+		--plan $(TABLES_V2) --plan $(TABLE1_FIXED) --plan $(PLAN)
 
 # The v1 board: synth-urban-static-v1 with every geometric baseline and the reference, the other
 # v1 tasks with the two main geometric baselines and the reference, then the paper's Tables 1-3

@@ -209,6 +209,13 @@ def plan_tables_html(plan, records: list[ResultRecord], anchor: str) -> str:
     return "\n".join(out)
 
 
+def _plan_nav(plan) -> str:
+    """A plan's short label in the navigation bar."""
+    if len(plan.tasks) <= 2:
+        return "Tables: " + ", ".join(t.removeprefix("synth-") for t in plan.tasks)
+    return f"Paper's tables ({len(plan.tasks)} tasks)"
+
+
 def render_html(records: list[ResultRecord], problems: list[str] | None = None,
                 figures: str | Path | None = None, plan=None) -> str:
     """The board as one static HTML page (module docstring): ``plan`` is one plan or several
@@ -221,8 +228,7 @@ def render_html(records: list[ResultRecord], problems: list[str] | None = None,
     old_plans = [p for p in plans if plan_is_deprecated(p)]
     nav = ["<li><a href='#overview'><b>Overview</b></a></li>"] if current else []
     nav += [f"<li><a href='#{escape(b.stem)}'>{escape(b.title)}</a></li>" for b in current]
-    nav += [f"<li><a href='#tables-{i}'>Paper's tables{'' if len(new_plans) == 1 else f' ({i + 1})'}</a></li>"
-            for i in range(len(new_plans))]
+    nav += [f"<li><a href='#tables-{i}'>{escape(_plan_nav(p))}</a></li>" for i, p in enumerate(new_plans)]
     if old or old_plans:
         nav.append("<li><a href='#deprecated'>Deprecated tasks</a></li>")
     parts = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>"

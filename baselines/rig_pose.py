@@ -28,6 +28,10 @@ The gap between the geometric baselines and the true-camera reference is almost 
    smoothing of its sensor track, its type's motion model, a typical-size 3D box
    (:func:`oostraj_bench.evaluation.oracle.predict_with_cameras`).
 
+On a fixed-camera task (every training camera within ``fixed_pose_m`` and ``fixed_pose_deg``
+of their median) that one pose is every window's camera: the per-window fit is not needed where
+the camera never moves, which is the paper's regime, made explicit.
+
 Static cameras only: on a task whose training cameras move, ``fit`` refuses in one line (the
 moving-camera tasks have :class:`baselines.ego_pinhole.EgoPinhole`).
 """
@@ -181,16 +185,24 @@ class RigPose:
             velocity, damped velocities) by mean training SUM, with probabilities falling with
             that SUM (``exp(-(SUM_k - SUM_0) / SUM_0)``, normalised), so the most probable mode,
             the one the single-mode metrics score, is the chosen one.
+        fixed_pose_m, fixed_pose_deg: where every training camera stands within this distance and
+            heading of their median (a fixed-camera task: one pole for every scene, one world
+            frame), that median pose is every window's camera, the per-window fit unused; on a
+            task with a camera per scene the training poses spread far wider and each window's
+            pose is fitted. What the paper's networks do implicitly on Vi-Fi, done explicitly.
+        use_fixed_pose: false: fit every window's pose even where the training cameras are one.
     """
 
     def __init__(self, frame_step: int = 5, max_range_m: float = 80.0, huber_m: float = 3.0,
                  align_iterations: int = 6, white_scales: tuple[float, ...] = (1.0, 2.0, 4.0),
-                 modes: int = 6) -> None:
+                 modes: int = 6, fixed_pose_m: float = 0.5, fixed_pose_deg: float = 1.0,
+                 use_fixed_pose: bool = True) -> None:
         for name, v, lo in (("frame_step", frame_step, 1), ("align_iterations", align_iterations, 1),
                             ("modes", modes, 1)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ConfigError(f"{name}: expected an integer >= {lo}, got {v!r}")
-        for name, v in (("max_range_m", max_range_m), ("huber_m", huber_m)):
+        for name, v in (("max_range_m", max_range_m), ("huber_m", huber_m), ("fixed_pose_m", fixed_pose_m),
+                        ("fixed_pose_deg", fixed_pose_deg)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name}: expected a number > 0, got {v!r}")
         if (not isinstance(white_scales, (list, tuple)) or not white_scales
@@ -214,6 +226,12 @@ class RigPose:
         self.q: dict[str, float] = {}
         self.motion: dict = {}
         self.reach: dict[str, float] = {}
+        if not isinstance(use_fixed_pose, bool):
+            raise ConfigError(f"use_fixed_pose: expected true or false, got {use_fixed_pose!r}")
+        self.fixed_pose_m, self.fixed_pose_deg = float(fixed_pose_m), float(fixed_pose_deg)
+        self.use_fixed_pose = use_fixed_pose
+        #: The one camera pose ``(x, y, yaw)`` of a fixed-camera task (None: a pose per window).
+        self.fixed_pose: tuple[float, float, float] | None = None
 
     # --- fit ---------------------------------------------------------------------------------
 
@@ -232,6 +250,7 @@ class RigPose:
         self.height_m, self.pitch, self.roll = med["z"], med["pitch"], med["roll"]
         self.rig_spread = {k: float(np.percentile(np.abs(cams[k] - med[k]), 90))
                            for k in ("fx", "fy", "cx", "cy", "z", "pitch", "roll")}
+        self.fixed_pose = self._fixed_pose(cams)
         dt = train.inputs.dt
         every = fix_interval(train.inputs.target_sensor_nearest.astype(np.float64))
         self.var_white, self.var_bias = self._learn_noise(train, every)
@@ -243,6 +262,17 @@ class RigPose:
         self.mode_table = {kind: _modes(c.sums, self.modes) for kind, c in choice.items()}
         self.reach = self._learn_reach(train, cams)
         self.white_scale, self.white_scale_sums = self._learn_white_scale(train)
+
+    def _fixed_pose(self, cams: dict[str, np.ndarray]) -> tuple[float, float, float] | None:
+        """The training cameras' median pose where every one stands within ``fixed_pose_m`` and
+        ``fixed_pose_deg`` of it (one camera for the task), else None."""
+        x, y = (float(np.median(cams[k])) for k in ("x", "y"))
+        yaw = float(np.arctan2(np.median(np.sin(cams["yaw"])), np.median(np.cos(cams["yaw"]))))
+        dist = np.hypot(cams["x"] - x, cams["y"] - y)
+        turn = np.degrees(np.abs((cams["yaw"] - yaw + np.pi) % (2 * np.pi) - np.pi))
+        if self.use_fixed_pose and dist.max() <= self.fixed_pose_m and turn.max() <= self.fixed_pose_deg:
+            return (x, y, yaw)
+        return None
 
     def _learn_white_scale(self, train: WindowSet) -> tuple[float, dict[str, float]]:
         """The candidate of ``white_scales`` with the lowest mean training SUM, and every
@@ -357,7 +387,7 @@ class RigPose:
         state = {"K": self.K.tolist(), "height_m": self.height_m, "pitch": self.pitch, "roll": self.roll,
                  "rig_spread": self.rig_spread, "var_white": self.var_white, "var_bias": self.var_bias,
                  "rate_hz": self.gps.rate_hz, "q": self.q, "reach": self.reach, "white_scale": self.white_scale,
-                 "white_scale_sums": self.white_scale_sums,
+                 "white_scale_sums": self.white_scale_sums, "fixed_pose": self.fixed_pose,
                  "motion": {k: m.as_dict() for k, m in self.motion.items()},
                  "mode_table": {k: [[m.as_dict(), p] for m, p in v] for k, v in self.mode_table.items()}}
         (Path(directory) / "model.json").write_text(json.dumps(state, indent=1, sort_keys=True) + "\n", encoding="utf-8")
@@ -377,6 +407,8 @@ class RigPose:
             self.reach = {str(k): float(v) for k, v in st["reach"].items()}
             self.white_scale = float(st["white_scale"])
             self.white_scale_sums = {str(k): float(v) for k, v in st["white_scale_sums"].items()}
+            fixed = st.get("fixed_pose")   # absent from checkpoints written before it existed
+            self.fixed_pose = None if fixed is None else tuple(float(v) for v in fixed)
             self.motion = {str(k): Motion(v["model"], v["tau_s"]) for k, v in st["motion"].items()}
             self.mode_table = {str(k): [(Motion(m["model"], m["tau_s"]), float(p)) for m, p in v]
                                for k, v in st["mode_table"].items()}
@@ -386,7 +418,10 @@ class RigPose:
     def predict(self, inputs: Inputs) -> Prediction:
         if self.K is None or self.gps is None:
             raise ModelError("RigPose: predict() before fit()")
-        pose = self.fit_poses(inputs)
+        if self.fixed_pose is not None:   # one camera for the task: its training pose
+            pose = np.tile(np.asarray(self.fixed_pose, np.float64), (len(inputs.target_sensor), 1))
+        else:
+            pose = self.fit_poses(inputs)
         missing = ~np.isfinite(pose).all(1)
         if missing.any():   # no context fit: the median camera of the others (rare; a floor-like guess)
             pose[missing] = np.nanmedian(pose, axis=0) if (~missing).any() else 0.0

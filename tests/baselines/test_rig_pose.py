@@ -99,9 +99,35 @@ def windows(tmp_path_factory: pytest.TempPathFactory):
 
 @pytest.fixture(scope="module")
 def fitted(windows) -> RigPose:
+    """RigPose fitted with a pose per window (the hand-built scenes share one camera, which it
+    would otherwise take for a fixed-camera task)."""
+    model = RigPose(use_fixed_pose=False)
+    model.fit(windows[0])
+    assert model.fixed_pose is None
+    return model
+
+
+def test_one_camera_for_every_training_scene_is_every_windows_camera(windows, fitted: RigPose, tmp_path) -> None:
+    """The hand-built scenes share their camera (the origin, heading 0): RigPose keeps it and
+    predicts every window through it, whatever its context; the per-window fit would land a
+    little off. The pose survives a checkpoint."""
     model = RigPose()
     model.fit(windows[0])
-    return model
+    np.testing.assert_allclose(model.fixed_pose, (0.0, 0.0, 0.0), atol=1e-6)
+    test = windows[1].inputs
+    alone = take_windows(test, np.array([1]))
+    blind = replace(alone, context_mask=np.zeros_like(alone.context_mask))   # no context at all
+    np.testing.assert_allclose(model.predict(blind).denoised_box, model.predict(test).denoised_box[1:2], atol=1e-9)
+    truth = windows[1].truth
+    assert _sum(model.predict(test), truth) <= _sum(fitted.predict(test), truth)
+    model.save(tmp_path)
+    again = RigPose()
+    again.load(tmp_path)
+    assert again.fixed_pose == model.fixed_pose
+    # training cameras that stand apart: a pose per window
+    cams = decompose_cameras(np.asarray(windows[0].truth.camera_P[:, 0], np.float64))
+    moved = {**cams, "x": cams["x"] + np.linspace(0.0, 2.0, len(cams["x"]))}
+    assert model._fixed_pose(moved) is None and model._fixed_pose(cams) is not None
 
 
 def test_fit_reads_the_rig_off_the_training_cameras(fitted: RigPose) -> None:

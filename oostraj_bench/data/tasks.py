@@ -73,6 +73,9 @@ _BUILTIN = (
              "the paper's regime: every scene, train and test alike, seen by the same pole beside a street; "
              "leak-free val/test windows; fixed-camera (exempt from the distinct-camera rule, which it exists "
              "to break)", "generators/configs/synth-urban-static-fixed-v2.toml", fixed_camera=True),
+    TaskSpec("synth-urban-static-fixed-v2-mini",
+             "a small synth-urban-static-fixed-v2 for the demo and the tests (seconds to generate)",
+             "generators/configs/synth-urban-static-fixed-v2-mini.toml", fixed_camera=True),
     TaskSpec("synth-urban-masked-v2",
              "the paper's masked protocol on denser, longer SUMO grid scenes: a visible target is masked; "
              "a target is never context in an overlapping val/test window",

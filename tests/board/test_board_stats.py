@@ -231,14 +231,16 @@ def test_the_board_still_renders_the_published_records() -> None:
     # current tasks in the registry's order (the static task first, the degenerate highway last),
     # every deprecated one after them, folded in the page
     order = [t for t in sections if t.startswith("synth-")]
-    assert order[:5] == ["synth-urban-static-v2", "synth-urban-masked-v2", "synth-urban-static-calib-v2",
-                         "synth-urban-ego-v2", "synth-highway-ego-v2"] and all(t.endswith("-v1") for t in order[5:])
+    current = ["synth-urban-static-v2", "synth-urban-static-fixed-v2", "synth-urban-masked-v2",
+               "synth-urban-static-calib-v2", "synth-urban-ego-v2", "synth-highway-ego-v2"]
+    n = len(current)
+    assert order[:n] == current and all(t.endswith("-v1") for t in order[n:])
     folded = html.split("<section id='deprecated'>", 1)[1]
-    assert all(f"<section class='task' id='{t}'>" in folded for t in order[5:])
-    assert not any(f"<section class='task' id='{t}'>" in folded for t in order[:5])
+    assert all(f"<section class='task' id='{t}'>" in folded for t in order[n:])
+    assert not any(f"<section class='task' id='{t}'>" in folded for t in order[:n])
     # the overview: a column per current task, no deprecated task
     overview = sections["Overview"]
-    assert all(f"[{t}](#{t})" in overview for t in order[:5]) and "-v1" not in overview
+    assert all(f"[{t}](#{t})" in overview for t in current) and "-v1" not in overview
     # v1 records predate the distribution and the per-scene sums: n/a, and no floor or tie marks
     v1 = sections["synth-urban-static-v1"]
     assert "| n/a | n/a |" in v1 and BELOW_FLOOR not in v1 and "**Deprecated**" in v1

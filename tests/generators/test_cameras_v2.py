@@ -137,9 +137,9 @@ def test_v2_task_plans_keep_val_and_test_poles_from_training_poles() -> None:
     from oostraj_bench.data.tasks import default_registry, read_task_config
 
     reg = default_registry()
-    v2 = [t for t in reg.ids() if "-v2" in t and t.startswith("synth-urban-")
+    v2 = [t for t in reg.ids() if "-v2" in t and t.startswith("synth-urban-") and not reg.get(t).fixed_camera
           and read_task_config(reg.get(t)).get("camera", {}).get("mode", "static") == "static"]
-    assert len(v2) == 6      # the static, masked and calib tasks and their minis: poles
+    assert len(v2) == 6      # the static, masked and calib tasks and their minis (the fixed-camera ones are exempt)
     for tid in v2:
         config = read_task_config(reg.get(tid))
         cfg, plans = _plans(config)

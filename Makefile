@@ -15,36 +15,28 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# The demo, in two acts (issue 15). 1. A camera per scene (synth-urban-static-v2-mini): the floors,
-# the geometric baselines, RigPose, the true-camera reference and a small OOSTraj (trained, kept
-# as a checkpoint, scored from it): reading a camera from a handful of pairs, geometry wins and the
-# paper's model sits at the floor. 2. One fixed camera for every scene (the paper's regime,
+# The demo, in two acts (issue 15; baselines/configs/demo.toml, fits side by side on both cores):
+# 1. a camera per scene (synth-urban-static-v2-mini): reading a camera from a handful of pairs,
+# geometry (CalibratedPinhole, RigPose) comes near the true-camera reference and the learned models
+# sit at the floor; 2. one fixed camera for every scene (the paper's regime,
 # synth-urban-static-fixed-v2-mini): OOSTraj and a vanilla GRU with the paper's inputs learn the
-# camera by heart, OOSTraj ahead; RigPose takes the training camera. Then the board.
+# camera by heart. Then a small OOSTraj is trained, kept as a checkpoint and scored from it, and
+# the board is printed.
 MINI := synth-urban-static-v2-mini
 FIXED_MINI := synth-urban-static-fixed-v2-mini
 demo: $(STAMP)
 	rm -rf $(DEMO)/results
 	$(BIN)/oostraj tasks
 	$(BIN)/oostraj generate $(MINI) --out $(DEMO)/data --overwrite --workers 2
-	for m in baselines.constant:MeanBox baselines.constant:ContextMean baselines.geometric:HomographyCV \
-		baselines.constant:SensorConstant baselines.calibrated:CalibratedPinhole baselines.rig_pose:RigPose; do \
-		$(BIN)/oostraj evaluate --data $(DEMO)/data --results $(DEMO)/results --model $$m || exit 1; \
-	done
+	$(BIN)/oostraj generate $(FIXED_MINI) --out $(DEMO)/fixed --overwrite --workers 2
+	$(BIN)/oostraj run-plan baselines/configs/demo.toml --results $(DEMO)/results --workers 2 \
+		--data $(MINI)=$(DEMO)/data --data $(FIXED_MINI)=$(DEMO)/fixed
 	$(BIN)/oostraj reference --data $(DEMO)/data --results $(DEMO)/results
+	$(BIN)/oostraj reference --data $(DEMO)/fixed --results $(DEMO)/results
 	$(BIN)/oostraj train baselines.learned:OOSTraj --data $(DEMO)/data \
 		--out $(DEMO)/oostraj --overwrite --config baselines/configs/oostraj_demo.toml
 	$(BIN)/oostraj evaluate --data $(DEMO)/data --results $(DEMO)/results \
 		--checkpoint $(DEMO)/oostraj --name OOSTraj
-	$(BIN)/oostraj generate $(FIXED_MINI) --out $(DEMO)/fixed --overwrite --workers 2
-	for m in baselines.constant:MeanBox baselines.constant:ContextMean baselines.rig_pose:RigPose; do \
-		$(BIN)/oostraj evaluate --data $(DEMO)/fixed --results $(DEMO)/results --model $$m || exit 1; \
-	done
-	$(BIN)/oostraj reference --data $(DEMO)/fixed --results $(DEMO)/results
-	$(BIN)/oostraj evaluate --data $(DEMO)/fixed --results $(DEMO)/results --model baselines.learned:OOSTraj \
-		--config baselines/configs/oostraj_demo_paper_inputs.toml --name "OOSTraj (paper's inputs)"
-	$(BIN)/oostraj evaluate --data $(DEMO)/fixed --results $(DEMO)/results --model baselines.learned:Vanilla \
-		--config baselines/configs/vanilla_gru_demo_paper_inputs.toml --name "Vanilla GRU (paper's inputs)"
 	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md --html $(DEMO)/index.html
 	cat $(DEMO)/leaderboard.md
 

@@ -281,11 +281,12 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     if browser is None:
         pytest.skip("no chromium installed (Debian package 'chromium'); the HTML was checked as text only")
     # Load a copy of the page with a probe: the first script records every JavaScript error, the
-    # last (after the page's own) clicks headers of the first table and writes the row order after
-    # each click, and the errors, into the DOM that --dump-dom prints.
+    # last (after the page's own, once the page and its figures have loaded) measures the layout,
+    # clicks headers of the first task table and writes the row order after each click, and the
+    # errors, into the DOM that --dump-dom prints.
     catch = ("<script>window.__errors = []; window.addEventListener('error', function (e) "
              "{ window.__errors.push(String(e.message)); });</script>")
-    clicks = """<script>(function () {
+    clicks = """<script>window.addEventListener('load', function () {
       var out = {errors: window.__errors};
       try {
         // nothing overflows the page's width: every element outside a scrolling box ends inside
@@ -308,7 +309,7 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
       } catch (e) { out.errors.push('probe: ' + e); }
       var pre = document.createElement('pre'); pre.id = 'probe'; pre.textContent = JSON.stringify(out);
       document.body.appendChild(pre);
-    })();</script>"""
+    });</script>"""
     assert html.count("<head>") == 1 and html.count("</body>") == 1
     probe = page.with_name("probe.html")
     probe.write_text(html.replace("<head>", "<head>" + catch).replace("</body>", clicks + "</body>"))

@@ -244,11 +244,14 @@ def test_the_board_still_renders_the_published_records() -> None:
     # v1 records predate the distribution and the per-scene sums: n/a, and no floor or tie marks
     v1 = sections["synth-urban-static-v1"]
     assert "| n/a | n/a |" in v1 and BELOW_FLOOR not in v1 and "**Deprecated**" in v1
-    # v2 records have both: the default OOSTraj does not beat the floor on static-v2 (README)
+    # v2 records have both: rows below the floor on static-v2 (the vanilla models of the tables)
+    # are marked in the main table and the full one alike
     v2 = sections["synth-urban-static-v2"]
     oostraj = _line(v2, "OOSTraj", "full")
     cells = [c.strip() for c in oostraj.split("|")]
-    assert BELOW_FLOOR in cells[1] and "**Deprecated**" not in v2 and BELOW_FLOOR in _line(v2, "OOSTraj")
+    below = [ln.split("|")[1].split("<code>")[0].strip() for ln in _table(v2, "main")[2:] if BELOW_FLOOR in ln]
+    assert below and "**Deprecated**" not in v2
+    assert all(BELOW_FLOOR in _line(v2, name, "full").split("|")[1] for name in below)
     assert cells[4] != "n/a" and cells[5] != "n/a"          # SUM median, worst-1% share
     # a record with 6 modes (RigPose) brings the multi-modal columns; single-mode rows have none
     assert _table(v2, "main")[0].endswith("| minADE-6 px | miss rate |")

@@ -517,52 +517,61 @@ def _md_overview(boards: list[Board]) -> list[str]:
     return lines + [""]
 
 
+def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
+    """One task's Markdown section: heading, notes, main table, marks, the folded full metrics
+    and strata, its figures (drawn into ``figures`` where given)."""
+    task, rows = board.title, board.rows
+    n_test = rows[0].records[0].n_windows.get("test", 0)
+    lines = [f"## {task}", ""]
+    if deprecation(board.task):
+        lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
+    if fixed_camera(board.task):
+        lines += [f"**{md_escape(FIXED_CAMERA_NOTE)}**", ""]
+    lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
+    lines += _md_table(rows, main=True) + [""]
+    marks = row_marks(rows)
+    if marks.notes:
+        lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
+    lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
+    head, body = strata_table(rows)
+    if head:
+        lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",
+                  "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
+        lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
+        lines += ["", "</details>", ""]
+    if figures is not None:
+        png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
+        lines += [f"![{task}: future error by horizon]({png.name})", ""]
+        ex = examples_png(task, rows, figures, stem=board.stem)
+        if ex is not None:
+            lines += [f"![{task}: example trajectories]({ex.name})", ""]
+    return lines
+
+
 def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
                     figures: str | Path | None = None, plan=None) -> str:
     """The board as Markdown: a header, the overview (models x current tasks), one section per
-    task (main table, marks, the full metrics and the strata folded), the plans' tables (``plan``:
-    one plan or several), the deprecated tasks after, then any skipped records.
+    current task (main table, marks, the full metrics and the strata folded), the current plans'
+    tables (``plan``: one plan or several), then the deprecated tasks and their plans' tables,
+    then any skipped records.
 
     With ``figures`` (a directory), each task's per-horizon error curves are drawn into
     ``{figures}/{stem}-horizon.png`` and linked, relative to that directory, below its table.
     """
     boards = ordered(group_rows(records))
     current = [b for b in boards if not deprecation(b.task)]
+    old = [b for b in boards if deprecation(b.task)]
     plans = as_plans(plan)
     lines = ["# oostraj-bench leaderboard", "", INTRO, ""]
     lines += _md_overview(current)
-    for board in boards:
-        if board is next((b for b in boards if deprecation(b.task)), None):
-            lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
-            lines += ["# Deprecated tasks", "", "Kept so that their records can be reproduced; not comparable "
-                      "with the current tasks.", ""]
-        task, rows = board.title, board.rows
-        n_test = rows[0].records[0].n_windows.get("test", 0)
-        lines += [f"## {task}", ""]
-        if deprecation(board.task):
-            lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
-        if fixed_camera(board.task):
-            lines += [f"**{md_escape(FIXED_CAMERA_NOTE)}**", ""]
-        lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
-        lines += _md_table(rows, main=True) + [""]
-        marks = row_marks(rows)
-        if marks.notes:
-            lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
-        lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
-        head, body = strata_table(rows)
-        if head:
-            lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",
-                      "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
-            lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
-            lines += ["", "</details>", ""]
-        if figures is not None:
-            png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
-            lines += [f"![{task}: future error by horizon]({png.name})", ""]
-            ex = examples_png(task, rows, figures, stem=board.stem)
-            if ex is not None:
-                lines += [f"![{task}: example trajectories]({ex.name})", ""]
-    if not any(deprecation(b.task) for b in boards):
-        lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
+    for board in current:
+        lines += _md_task_section(board, figures)
+    lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
+    if old:
+        lines += ["# Deprecated tasks", "", "Kept so that their records can be reproduced; not comparable "
+                  "with the current tasks.", ""]
+    for board in old:
+        lines += _md_task_section(board, figures)
     lines += _md_plan_tables([p for p in plans if plan_is_deprecated(p)], records)
     if problems:
         lines += ["## Skipped records", ""] + [f"- {md_escape(p)}" for p in problems] + [""]

@@ -277,3 +277,26 @@ def test_multi_modal_columns_appear_where_a_record_has_several_modes(records) ->
     good = _line(md, "Good", "full")
     assert good.rstrip().endswith("| n/a | n/a | n/a |")        # a single-mode row has none
     assert "<th>minADE-6 px</th><th>minFDE-6 px</th><th>miss rate</th>" in render_html(records + [multi])
+
+
+def test_the_overview_ranks_submissions_between_the_references_and_the_floors(records) -> None:
+    """Two tasks: references first, submissions by their mean rank over the tasks they have, the
+    floors last; each task's best submission flagged (ties at the digits shown included), a
+    submission below the task's better floor flagged, a task a model has no record on shown as –."""
+    from oostraj_bench.board.overview import overview
+
+    other = [dataclasses.replace(r, task="u") for r in records if r.name in ("MeanBox", "Bad", "Good", "Reference")]
+    other.append(dataclasses.replace(_record("Late", (1.0, 1.0, 1.0)), task="u"))
+    boards = group_rows(records + other)
+    ov = overview(boards)
+    assert ov.tasks == ("t", "u") and ov.ids == ("t", "u")
+    labels = [r.label for r in ov.rows]
+    assert labels[0] == "Reference" and labels[-2:] == ["ContextMean", "MeanBox"]
+    # Late: rank 0 on u, its only task (mean 0); Good: rank 0 on t and 1 on u (mean 0.5)
+    assert labels[1:3] == ["Late", "Good"]
+    cells = {r.label: r.cells for r in ov.rows}
+    assert cells["Good"][0].best and not cells["Good"][1].best and cells["Late"][1].best
+    assert cells["Late"][0].text == "–" and not np.isfinite(cells["Late"][0].value)
+    assert cells["Bad"][0].below_floor and cells["Bad"][0].text == "10.2" and not cells["Good"][0].below_floor
+    assert not any(c.best for c in cells["Reference"] + cells["MeanBox"])      # never ranked
+    assert cells["Twin"][0].text == "3.02" and not cells["Twin"][0].best

@@ -94,14 +94,13 @@ ORIGINS = ("window", "global")
 def fit_normaliser(inputs: Inputs, origin: str = "window") -> Normaliser:
     """Fit the sensor scale on training inputs: the RMS target offset from the origin (``origin``:
     ``window``, each window's; ``global``, the mean training target position, fitted here)."""
-    size = tuple(int(v) for v in inputs.image_size)
     glob = None
     if origin == "global":
         glob = tuple(float(v) for v in np.nanmean(inputs.target_sensor.astype(np.float64).reshape(-1, 2), axis=0))
-    norm = Normaliser(1.0, size, glob)
-    off = inputs.target_sensor - norm.origins(inputs)[:, None, :]
+    base = window_origin(inputs) if glob is None else np.asarray(glob)[None, :]
+    off = inputs.target_sensor - base[:, None, :]
     scale = float(np.sqrt(np.mean(off.astype(np.float64) ** 2)))
-    return Normaliser(sensor_scale=max(scale, 1e-3), image_size=size, origin=glob)
+    return Normaliser(sensor_scale=max(scale, 1e-3), image_size=tuple(int(v) for v in inputs.image_size), origin=glob)
 
 
 def type_index(types: np.ndarray) -> np.ndarray:

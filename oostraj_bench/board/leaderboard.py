@@ -110,6 +110,11 @@ class Row:
         return self.model in FLOOR_MODELS
 
     @property
+    def untuned(self) -> bool:
+        """A reference run with given, untuned noise parameters (real data, no world truth)."""
+        return self.reference and any("parameters" in r.config for r in self.records)
+
+    @property
     def submission(self) -> bool:
         """Neither a reference nor a floor: a row that is ranked, bolded and marked."""
         return not (self.reference or self.floor)
@@ -279,7 +284,7 @@ def distribution_cells(row: Row) -> list[tuple[float, str]]:
 def _label(row: Row) -> str:
     if row.floor:
         return f"{row.label} (floor, not a submission)"
-    if row.reference and any("parameters" in r.config for r in row.records):
+    if row.untuned:
         return f"{row.label} (reference with given, untuned noise parameters: no world truth; not a submission)"
     return f"{row.label} (reference, not a submission)" if row.reference else row.label
 
@@ -482,11 +487,18 @@ INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower
          "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
 
 
-def _md_table(rows: list[Row], main: bool) -> list[str]:
-    marks = row_marks(rows)
+def table_headers(rows: list[Row], main: bool) -> list[str]:
+    """The metric headers of a task's table (``main``: its main columns; else every column, the
+    SUM distribution's two after SUM)."""
     headers = [h for _, h in board_columns(rows, main)]
     if not main:
         headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
+    return headers
+
+
+def _md_table(rows: list[Row], main: bool) -> list[str]:
+    marks = row_marks(rows)
+    headers = table_headers(rows, main)
     lines = ["| Model | Seeds | " + " | ".join(headers) + " |", "|---|---|" + "---|" * len(headers)]
     for row, row_cells, syms in zip(rows, board_cells(rows, main), marks.symbols):
         cells = [f"**{text}**" if best else text for _, text, best in row_cells]

@@ -16,7 +16,7 @@ from html import escape
 from pathlib import Path
 
 from oostraj_bench.board.leaderboard import (
-    BELOW_FLOOR, BEST_ATTR, DISTRIBUTION_COLUMNS, FIXED_CAMERA_NOTE, INTRO, Board, Row, as_plans, board_cells, board_columns,
+    BELOW_FLOOR, BEST_ATTR, FIXED_CAMERA_NOTE, INTRO, Board, Row, as_plans, board_cells, table_headers,
     deprecation, distribution_cells, examples_png, fixed_camera, group_rows, horizon_figure, ordered, plan_heading,
     plan_is_deprecated, row_marks, short_label, strata_table, _label)
 from oostraj_bench.evaluation.results import ResultRecord
@@ -83,17 +83,14 @@ def _tag(row: Row) -> str:
     if row.floor:
         return "<span class='tag'>floor</span>"
     if row.reference:
-        untuned = any("parameters" in r.config for r in row.records)
-        return f"<span class='tag'>reference{', untuned' if untuned else ''}</span>"
+        return f"<span class='tag'>reference{', untuned' if row.untuned else ''}</span>"
     return ""
 
 
 def task_table(rows: list[Row], main: bool) -> str:
     """One task's table (``main``: the main columns; else every column and the distribution)."""
     marks = row_marks(rows)
-    headers = [h for _, h in board_columns(rows, main)]
-    if not main:
-        headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
+    headers = table_headers(rows, main)
     kind = "main" if main else "full"
     out = [f"<div class='scroll'><table class='board {kind}'><thead><tr><th>Model</th><th>Seeds</th>"
            + "".join(f"<th>{escape(h)}</th>" for h in headers) + "</tr></thead><tbody>"]

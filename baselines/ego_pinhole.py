@@ -593,9 +593,11 @@ class EgoPinhole:
         check_ego_inputs(inputs)
         return self._predict(inputs, self.timing)
 
-    def _predict(self, inputs: Inputs, timing: str) -> Prediction:
-        """:meth:`predict` with the future following the plan's ``timing`` ("plan" or "hold")."""
-        T, Tp, dt = inputs.target_sensor.shape[1], int(inputs.horizon), inputs.dt
+    def camera_path(self, inputs: Inputs, timing: str) -> np.ndarray:
+        """The ego's poses (B, T_obs + T_pred, 3) over the window: observed (odometry aligned to the
+        GPS, then this window's correction from its context pairs) and planned (the last pose
+        composed with the plan, its speed profile or the held speed by ``timing``, "plan" or "hold")."""
+        dt = inputs.dt
         poses, travel = ego_world_poses(inputs.ego_sensor, inputs.ego_odometry, dt)
         pivot = poses[..., :2].mean(axis=1)
         corr = self.refine_corrections(inputs, poses, pivot, travel)
@@ -604,14 +606,28 @@ class EgoPinhole:
             speed = np.nanmean(np.asarray(inputs.ego_odometry[:, -5:, 0], np.float64), axis=1)
             plan = retime_plan(plan, np.nan_to_num(speed), dt)
         path = np.concatenate([poses, compose_plan(poses[:, -1], plan)], axis=1)   # (B, T + Tp, 3)
-        path = correct_poses(path, pivot[:, None], corr[:, None])
+        return correct_poses(path, pivot[:, None], corr[:, None])
+
+    def _predict(self, inputs: Inputs, timing: str) -> Prediction:
+        """:meth:`predict` with the future following the plan's ``timing`` ("plan" or "hold")."""
+        T, Tp, dt = inputs.target_sensor.shape[1], int(inputs.horizon), inputs.dt
+        path = self.camera_path(inputs, timing)
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, dt, self.velocity_window)
         future = extrapolate(world[:, -1], v, Tp, dt)
-        vel_obs = np.gradient(world, dt, axis=1)
-        heading = np.concatenate([np.arctan2(vel_obs[..., 1], vel_obs[..., 0]),
-                                  np.repeat(np.arctan2(v[:, 1:], v[:, :1]), Tp, axis=1)], axis=1)
         K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size)
-        box = typical_boxes(np.concatenate([world, future], axis=1), heading, inputs.target_type, K, R, t,
-                            inputs.image_size)
+        box = track_boxes(world, future, v, inputs.target_type, K, R, t, dt, inputs.image_size)
         return Prediction(denoised_box=box[:, :T], future_box=box[:, T:], denoised_world=world)
+
+
+def track_boxes(world: np.ndarray, future: np.ndarray, velocity: np.ndarray, types: np.ndarray, K: np.ndarray,
+                R: np.ndarray, t: np.ndarray, dt: float, image_size: tuple[int, int]) -> np.ndarray:
+    """Boxes (B, T_obs + T_pred, 4) px of a target's observed track ``world`` (B, T_obs, 2) m, heading
+    along its own motion, and its future ``future`` (B, T_pred, 2) m, heading along ``velocity``
+    (B, 2) m/s, through per-frame cameras ``R`` (B, T_obs + T_pred, 3, 3), ``t`` (B, T_obs + T_pred, 3)
+    with intrinsics ``K`` (3, 3) (:func:`typical_boxes`; ``dt`` s between frames)."""
+    vel_obs = np.gradient(world, dt, axis=1)
+    heading = np.concatenate([np.arctan2(vel_obs[..., 1], vel_obs[..., 0]),
+                              np.repeat(np.arctan2(velocity[:, 1:], velocity[:, :1]), future.shape[1], axis=1)],
+                             axis=1)
+    return typical_boxes(np.concatenate([world, future], axis=1), heading, types, K, R, t, image_size)

@@ -32,12 +32,15 @@ On a fixed-camera task (every training camera within ``fixed_pose_m`` and ``fixe
 of their median) that one pose is every window's camera: the per-window fit is not needed where
 the camera never moves, which is the paper's regime, made explicit.
 
-Static cameras only: on a task whose training cameras move, ``fit`` refuses in one line (the
-moving-camera tasks have :class:`baselines.ego_pinhole.EgoPinhole`).
+On a moving-camera task (training cameras that move within a window) the rig is the camera's
+mount on the ego, read off the training cameras against the ego's own signals, each window's path
+is the ego's, and the target is smoothed, moved and drawn as above through the per-frame cameras
+(:mod:`baselines.rig_pose_ego`). Without the ego's signals in the inputs, ``fit`` refuses in one line.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -52,7 +55,14 @@ from oostraj_bench.geometry.camera import box_feet, look_rotation
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.errors import ConfigError, ModelError
 
+from oostraj_bench.baselines.ego_pinhole import check_ego_inputs
 from oostraj_bench.baselines.kalman import fix_interval
+from oostraj_bench.baselines.pose_gls import MISSING_VAR, LagCovariance, PointGroup, gls_pose, lag_covariance
+from oostraj_bench.baselines.rig_pose_ego import moving_boxes, moving_from_state, moving_state
+
+
+#: How :class:`RigPose` fits a window's pose (see its ``pose_solver``).
+POSE_SOLVERS = ("gls", "align")
 
 
 def decompose_cameras(P: np.ndarray) -> dict[str, np.ndarray]:
@@ -191,14 +201,23 @@ class RigPose:
             task with a camera per scene the training poses spread far wider and each window's
             pose is fitted. What the paper's networks do implicitly on Vi-Fi, done explicitly.
         use_fixed_pose: false: fit every window's pose even where the training cameras are one.
+        pose_solver: ``gls`` (default): the alignment's pose refined by generalised least squares
+            with the GPS error's covariance over time, learned from the training split
+            (:mod:`baselines.pose_gls`: the bias drifts over a window, most of all over a 30 s
+            calibration history, and its drift is not the agent's motion); ``align``: the
+            alignment alone.
+        gls_iterations: Gauss-Newton steps of the ``gls`` refinement.
+        calib_stride: frames between a calibration history's samples (the task's
+            ``windows.calib_stride``; 5, the default of every task here), for their lags.
     """
 
     def __init__(self, frame_step: int = 5, max_range_m: float = 80.0, huber_m: float = 3.0,
                  align_iterations: int = 6, white_scales: tuple[float, ...] = (1.0, 2.0, 4.0),
                  modes: int = 6, fixed_pose_m: float = 0.5, fixed_pose_deg: float = 1.0,
-                 use_fixed_pose: bool = True) -> None:
+                 use_fixed_pose: bool = True, pose_solver: str = "gls", gls_iterations: int = 3,
+                 calib_stride: int = 5) -> None:
         for name, v, lo in (("frame_step", frame_step, 1), ("align_iterations", align_iterations, 1),
-                            ("modes", modes, 1)):
+                            ("modes", modes, 1), ("gls_iterations", gls_iterations, 1), ("calib_stride", calib_stride, 1)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ConfigError(f"{name}: expected an integer >= {lo}, got {v!r}")
         for name, v in (("max_range_m", max_range_m), ("huber_m", huber_m), ("fixed_pose_m", fixed_pose_m),
@@ -212,6 +231,13 @@ class RigPose:
         if modes > len(CANDIDATES):
             raise ConfigError(f"modes: expected at most {len(CANDIDATES)} (the motion candidates), got {modes!r}")
         self.modes = modes
+        if pose_solver not in POSE_SOLVERS:
+            raise ConfigError(f"pose_solver: expected one of {POSE_SOLVERS}, got {pose_solver!r}")
+        self.pose_solver, self.gls_iterations, self.calib_stride = pose_solver, gls_iterations, calib_stride
+        #: The GPS error's covariance by frame lag (learned; None: no ``gls`` refinement).
+        self.gps_cov: LagCovariance | None = None
+        #: Per agent type, the per-axis variance (m^2) of a foot point cast onto the ground.
+        self.foot_var: dict[str, float] = {}
         self.mode_table: dict[str, list[tuple[Motion, float]]] = {}
         self.white_scales = tuple(float(v) for v in white_scales)
         self.white_scale = 1.0
@@ -232,6 +258,9 @@ class RigPose:
         self.use_fixed_pose = use_fixed_pose
         #: The one camera pose ``(x, y, yaw)`` of a fixed-camera task (None: a pose per window).
         self.fixed_pose: tuple[float, float, float] | None = None
+        #: The mount and timing of a moving-camera task (:class:`baselines.rig_pose_ego.MovingRig`;
+        #: None on a static camera).
+        self.moving = None
 
     # --- fit ---------------------------------------------------------------------------------
 
@@ -241,27 +270,42 @@ class RigPose:
         if P is None:
             raise ValueError("RigPose: the training split has no cameras to learn the rig from")
         P = np.asarray(P, np.float64)
-        if not np.allclose(P[:, :1], P, rtol=1e-5, atol=1e-3):
-            raise ValueError("RigPose: the training cameras move within a window; this model is for static "
-                             "cameras (use baselines.ego_pinhole:EgoPinhole)")
-        cams = decompose_cameras(P[:, 0])
+        moving = not np.allclose(P[:, :1], P, rtol=1e-5, atol=1e-3)
+        T = train.inputs.target_sensor.shape[1]
+        cams = decompose_cameras(P[:, :T].reshape(-1, 3, 4) if moving else P[:, 0])
         med = {k: float(np.median(v)) for k, v in cams.items()}
         self.K = np.array([[med["fx"], 0.0, med["cx"]], [0.0, med["fy"], med["cy"]], [0.0, 0.0, 1.0]])
         self.height_m, self.pitch, self.roll = med["z"], med["pitch"], med["roll"]
         self.rig_spread = {k: float(np.percentile(np.abs(cams[k] - med[k]), 90))
                            for k in ("fx", "fy", "cx", "cy", "z", "pitch", "roll")}
-        self.fixed_pose = self._fixed_pose(cams)
+        self.fixed_pose = None if moving else self._fixed_pose(cams)
         dt = train.inputs.dt
         every = fix_interval(train.inputs.target_sensor_nearest.astype(np.float64))
         self.var_white, self.var_bias = self._learn_noise(train, every)
         self.gps = GpsNoiseConfig(rate_hz=1.0 / (every * dt), sigma_white_m=math.sqrt(self.var_white),
                                   sigma_bias_m=math.sqrt(self.var_bias))
         self.q = process_noise(train, dt)
+        if moving:
+            self._fit_moving(train)
+            return
+        self.moving = None
         choice = choose_motion(train, self.gps, self.q)
         self.motion = motions(choice)
         self.mode_table = {kind: _modes(c.sums, self.modes) for kind, c in choice.items()}
-        self.reach = self._learn_reach(train, cams)
+        self.reach, self.foot_var = self._learn_reach(train, cams)
+        self.gps_cov = LagCovariance.fit(lag_covariance(train.inputs.target_sensor - train.truth.world_obs), every)
         self.white_scale, self.white_scale_sums = self._learn_white_scale(train)
+
+    def _fit_moving(self, train: WindowSet) -> None:
+        """The moving-camera fit (:func:`baselines.rig_pose_ego.fit_moving`): the mount, the plan's
+        timing, each type's motion and the modes, by training SUM through the estimated cameras."""
+        from oostraj_bench.baselines.rig_pose_ego import fit_moving
+
+        self.moving = fit_moving(train, self.K, self.gps, self.q)
+        sums = self.moving.sums[self.moving.timing]
+        self.mode_table = {kind: _modes(v, self.modes) for kind, v in sums.items()}
+        self.motion = {kind: v[0][0] for kind, v in self.mode_table.items()}
+        self.reach, self.white_scale, self.white_scale_sums = {}, 1.0, {}
 
     def _fixed_pose(self, cams: dict[str, np.ndarray]) -> tuple[float, float, float] | None:
         """The training cameras' median pose where every one stands within ``fixed_pose_m`` and
@@ -307,21 +351,29 @@ class RigPose:
         bias = float(np.clip(np.mean((a * b)[keep]), 0.0, total)) if keep.any() else 0.0       # covariance one fix apart
         return max(total - bias, 1e-4), bias
 
-    def _learn_reach(self, train: WindowSet, cams: dict[str, np.ndarray]) -> dict[str, float]:
+    def _learn_reach(self, train: WindowSet, cams: dict[str, np.ndarray]) -> tuple[dict[str, float], dict[str, float]]:
         """Per agent type, how far beyond the box's foot point (cast onto the ground through the
         true camera) the footprint centre lies along the ray, m: a box's bottom edge is its
-        nearest corner, not its centre. Median over the training targets' true boxes and tracks."""
+        nearest corner, not its centre. Median over the training targets' true boxes and tracks.
+        And per type the per-axis variance (m^2, robust) of the foot point so moved about the
+        true footprint centre (the ``gls`` refinement's independent part)."""
         feet = box_feet(train.truth.box_obs.astype(np.float64))[:, ::self.frame_step]          # (B, T', 2)
         true = train.truth.world_obs.astype(np.float64)[:, ::self.frame_step]
         ray = _rotate(cams["yaw"], ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9))
         foot = ray + np.stack([cams["x"], cams["y"]], -1)[:, None]
         along = ((true - foot) * ray).sum(-1) / np.maximum(np.linalg.norm(ray, axis=-1), 1e-9)
-        out = {}
+        out, var = {}, {}
+        unit = ray / np.maximum(np.linalg.norm(ray, axis=-1, keepdims=True), 1e-9)
         for kind in sorted(set(train.inputs.target_type.tolist())):
-            a = along[train.inputs.target_type == kind]
+            sel = train.inputs.target_type == kind
+            a = along[sel]
             a = a[np.isfinite(a) & (np.abs(a) < 10)]
             out[kind] = float(np.median(a)) if a.size else 0.0
-        return out
+            miss = (foot[sel] + out[kind] * unit[sel] - true[sel]).reshape(-1, 2)
+            miss = miss[np.isfinite(miss).all(-1)]
+            sd = 1.4826 * float(np.median(np.abs(miss))) if miss.size else 1.0
+            var[kind] = max(sd, 0.05) ** 2
+        return out, var
 
     # --- predict -----------------------------------------------------------------------------
 
@@ -376,7 +428,44 @@ class RigPose:
             w = w0 * np.minimum(1.0, self.huber_m / np.maximum(dev, 1e-9))
             nxt = bias_aware_align(local, world, w, agent, white, self.var_bias, per_fix)
             pose = np.where(np.isfinite(nxt).all(1, keepdims=True), nxt, pose)
+        if self.pose_solver == "gls" and self.gps_cov is not None:
+            pose = gls_pose(self._gls_groups(inputs), pose, self.gps_cov, self.gls_iterations)
         return pose
+
+    def _cast(self, box: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """Foot points of boxes (..., 4) px on the ground in the camera's frame (..., 2) m, moved
+        ``reach`` (...) m further along their rays (NaN above the horizon or out of range)."""
+        local = ground_feet(box_feet(box), self.K, self.height_m, self.pitch, self.roll, self.max_range_m)
+        norm = np.maximum(np.linalg.norm(np.nan_to_num(local), axis=-1, keepdims=True), 1e-9)
+        return local + reach[..., None] * local / norm
+
+    def _gls_groups(self, inputs: Inputs) -> list[PointGroup]:
+        """The ``gls`` refinement's points: the context agents on every ``frame_step``-th frame and
+        the calibration history's agents on their samples, the GPS as measured (the learned
+        covariance is the raw GPS error's)."""
+        k = self.frame_step
+        mask = np.asarray(inputs.context_mask, bool)
+        types = np.where(mask, inputs.context_type, "pedestrian")
+        box = inputs.context_box.astype(np.float64)[:, :, ::k]
+        world = inputs.context_sensor.astype(np.float64)[:, :, ::k]
+        kinds, idx = np.unique(types.astype(str), return_inverse=True)
+        idx = idx.reshape(types.shape)
+        reach = np.array([self.reach.get(t, 0.0) for t in kinds])[idx][..., None]
+        var = np.array([self.foot_var.get(t, self.foot_var.get("pedestrian", 0.25)) for t in kinds])[idx][..., None]
+        local = self._cast(box, np.broadcast_to(reach, box.shape[:-1]))
+        ok = (mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0) & np.isfinite(local).all(-1)
+              & np.isfinite(world).all(-1))
+        groups = [PointGroup(np.nan_to_num(local), np.nan_to_num(world), np.where(ok, var, MISSING_VAR),
+                             np.arange(0, inputs.context_sensor.shape[2], k))]
+        if inputs.calib_sensor is not None:
+            cbox = inputs.calib_box.astype(np.float64)
+            cworld = inputs.calib_sensor.astype(np.float64)
+            clocal = self._cast(cbox, np.full(cbox.shape[:-1], self.reach.get("pedestrian", 0.0)))
+            cok = np.asarray(inputs.calib_mask, bool) & np.isfinite(clocal).all(-1) & np.isfinite(cworld).all(-1)
+            cvar = self.foot_var.get("pedestrian", 0.25)
+            groups.append(PointGroup(np.nan_to_num(clocal), np.nan_to_num(cworld), np.where(cok, cvar, MISSING_VAR),
+                                     np.arange(cbox.shape[2]) * self.calib_stride))
+        return groups
 
     # --- checkpoints: what fit learned, as JSON -------------------------------------------------
 
@@ -388,6 +477,9 @@ class RigPose:
                  "rig_spread": self.rig_spread, "var_white": self.var_white, "var_bias": self.var_bias,
                  "rate_hz": self.gps.rate_hz, "q": self.q, "reach": self.reach, "white_scale": self.white_scale,
                  "white_scale_sums": self.white_scale_sums, "fixed_pose": self.fixed_pose,
+                 "moving": None if self.moving is None else moving_state(self.moving),
+                 "gps_cov": None if self.gps_cov is None else dataclasses.asdict(self.gps_cov),
+                 "foot_var": self.foot_var,
                  "motion": {k: m.as_dict() for k, m in self.motion.items()},
                  "mode_table": {k: [[m.as_dict(), p] for m, p in v] for k, v in self.mode_table.items()}}
         (Path(directory) / "model.json").write_text(json.dumps(state, indent=1, sort_keys=True) + "\n", encoding="utf-8")
@@ -409,6 +501,12 @@ class RigPose:
             self.white_scale_sums = {str(k): float(v) for k, v in st["white_scale_sums"].items()}
             fixed = st.get("fixed_pose")   # absent from checkpoints written before it existed
             self.fixed_pose = None if fixed is None else tuple(float(v) for v in fixed)
+            moving = st.get("moving")   # absent from checkpoints written before it existed
+            cov = st.get("gps_cov")      # likewise: such a checkpoint predicts without the gls step
+            self.gps_cov = None if cov is None else LagCovariance(tuple(float(v) for v in cov["table"]),
+                                                                  float(cov["log_scale"]), float(cov["slope"]))
+            self.foot_var = {str(k): float(v) for k, v in st.get("foot_var", {}).items()}
+            self.moving = None if moving is None else moving_from_state(moving, self.K)
             self.motion = {str(k): Motion(v["model"], v["tau_s"]) for k, v in st["motion"].items()}
             self.mode_table = {str(k): [(Motion(m["model"], m["tau_s"]), float(p)) for m, p in v]
                                for k, v in st["mode_table"].items()}
@@ -418,6 +516,8 @@ class RigPose:
     def predict(self, inputs: Inputs) -> Prediction:
         if self.K is None or self.gps is None:
             raise ModelError("RigPose: predict() before fit()")
+        if self.moving is not None:
+            return self._predict_moving(inputs)
         if self.fixed_pose is not None:   # one camera for the task: its training pose
             pose = np.tile(np.asarray(self.fixed_pose, np.float64), (len(inputs.target_sensor), 1))
         else:
@@ -443,3 +543,21 @@ class RigPose:
                 probs[types == kind, j] = v[j][1]
         return Prediction(denoised_box=pred.denoised_box, future_box=np.stack(futures, axis=1),
                           future_prob=probs / probs.sum(1, keepdims=True), denoised_world=pred.denoised_world)
+
+    def _predict_moving(self, inputs: Inputs) -> Prediction:
+        """A moving camera's prediction: the per-frame cameras of each window's path, the target's
+        boxes for each of the modes' motions (:func:`baselines.rig_pose_ego.moving_boxes`)."""
+        check_ego_inputs(inputs, "RigPose")
+        R, t = self.moving.cameras(inputs)
+        types = inputs.target_type
+        table = {kind: self.mode_table.get(kind, self.mode_table.get(ANY_TYPE)) for kind in sorted(set(types.tolist()))}
+        k = min(len(v) for v in table.values()) if self.modes > 1 else 1
+        motions = [{kind: v[j][0] for kind, v in table.items()} for j in range(k)]
+        den, futures, smooth = moving_boxes(inputs, R, t, self.K, self.gps, self.q, motions, self.moving.smoother)
+        if k == 1:
+            return Prediction(denoised_box=den, future_box=futures[0], denoised_world=smooth)
+        probs = np.zeros((len(types), k))
+        for kind, v in table.items():
+            probs[types == kind] = [p for _, p in v[:k]]
+        return Prediction(denoised_box=den, future_box=np.stack(futures, axis=1),
+                          future_prob=probs / probs.sum(1, keepdims=True), denoised_world=smooth)

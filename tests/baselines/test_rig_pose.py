@@ -164,12 +164,12 @@ def test_projections_put_the_camera_where_the_pose_says() -> None:
     assert got["yaw"][0] == pytest.approx(0.4)
 
 
-def test_moving_cameras_are_refused(windows) -> None:
+def test_moving_cameras_without_ego_signals_are_refused(windows) -> None:
     train = windows[0]
     P = np.array(train.truth.camera_P, copy=True)
     P[:, 5:, 0, 3] += 10.0
     moving = replace(train, truth=replace(train.truth, camera_P=P))
-    with pytest.raises(ValueError, match="static cameras"):
+    with pytest.raises(ValueError, match="needs the ego inputs of a moving-camera task"):
         RigPose().fit(moving)
     with pytest.raises(ValueError, match="no cameras"):
         RigPose().fit(replace(train, truth=replace(train.truth, camera_P=None)))

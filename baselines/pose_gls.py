@@ -1,0 +1,132 @@
+"""A camera's ground pose by generalised least squares, with the GPS error's correlation over time.
+
+An agent seen by a static camera gives pairs of (ground point under its box's foot, in the
+camera's frame) and (its GPS position, in the world). Their relation is one rigid 2D transform
+``world = R(yaw) local + (x, y)`` plus the GPS error, and that error is far from independent: a
+bias that drifts over tens of seconds (Gauss-Markov) plus a white part spread over the frames
+between fixes. Treating the pairs as independent, or each agent's error as one constant bias,
+misreads the drift of the bias as the agent's motion, and the motion is what fixes the heading.
+
+So each agent's points are weighted by the inverse of their error's covariance over time,
+``C[|i - j|]`` (learned from the training split's GPS errors at every frame lag, :func:`lag_covariance`)
+plus an independent foot-point variance per point. The transform is linearised about the current
+heading and solved in closed form (three unknowns per window, a batched solve per agent), a few
+Gauss-Newton steps from a starting pose. Vectorised over windows and agents; every agent of a
+group shares its time grid (missing points get an infinite variance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Variance (m^2) given to a missing point: it then weighs nothing.
+MISSING_VAR = 1e8
+
+
+def lag_covariance(err: np.ndarray, clip_sigmas: float = 4.0) -> np.ndarray:
+    """(T,) per-axis covariance of GPS errors ``err`` (B, T, 2) m at frame lags 0..T-1 (m^2).
+
+    Errors beyond ``clip_sigmas`` robust standard deviations (outliers) and non-finite ones are
+    left out; both axes are pooled.
+    """
+    e = np.asarray(err, np.float64)
+    T = e.shape[1]
+    sigma = 1.4826 * np.nanmedian(np.abs(e))
+    ok = np.isfinite(e).all(-1) & (np.abs(np.nan_to_num(e)) < clip_sigmas * sigma).all(-1)
+    ez = np.where(ok[..., None], e, 0.0)
+    out = np.empty(T)
+    for lag in range(T):   # T products of (B, T - lag) arrays: vectorised over windows
+        n = (ok[:, :T - lag] & ok[:, lag:]).sum()
+        out[lag] = (ez[:, :T - lag] * ez[:, lag:]).sum() / max(2 * n, 1)
+    return out
+
+
+@dataclass(frozen=True)
+class LagCovariance:
+    """The GPS error's covariance by frame lag: measured for lags below ``len(table)``, and beyond
+    it an exponential tail ``exp(log_scale + slope * lag)`` fitted to the measured lags from
+    ``tail_from`` on (the bias's Gauss-Markov decay)."""
+
+    table: tuple[float, ...]
+    log_scale: float
+    slope: float
+
+    @staticmethod
+    def fit(table: np.ndarray, tail_from: int) -> "LagCovariance":
+        """From a measured table (T,) m^2, its tail fitted on lags ``tail_from``..T-1."""
+        lags = np.arange(min(max(tail_from, 0), len(table) - 2), len(table))
+        slope, log_scale = np.polyfit(lags, np.log(np.maximum(table[lags], 1e-6)), 1)
+        return LagCovariance(tuple(float(v) for v in table), float(log_scale), float(min(slope, 0.0)))
+
+    def at(self, lags: np.ndarray) -> np.ndarray:
+        """Covariance (m^2) at integer frame ``lags`` (any shape)."""
+        lags = np.abs(np.asarray(lags, np.int64))
+        table = np.asarray(self.table)
+        n = len(table)
+        return np.where(lags < n, table[np.minimum(lags, n - 1)], np.exp(self.log_scale + self.slope * lags))
+
+
+@dataclass
+class PointGroup:
+    """Pairs of agents that share one time grid: ``local`` (B, A, n, 2) m, ground points in the
+    camera's frame; ``world`` (B, A, n, 2) m, the agents' GPS positions; ``var`` (B, A, n) m^2, each
+    point's independent variance (:data:`MISSING_VAR` where missing); ``frames`` (n,) the grid's
+    frame numbers (for the lags)."""
+
+    local: np.ndarray
+    world: np.ndarray
+    var: np.ndarray
+    frames: np.ndarray
+
+
+def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (B, ..., 2) turned by ``yaw`` (B,) rad."""
+    shape = (len(yaw),) + (1,) * (v.ndim - 2)
+    c, s = np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def _normal_equations(group: PointGroup, yaw: np.ndarray, cov: LagCovariance) -> tuple[np.ndarray, np.ndarray]:
+    """The linearised normal equations (B, 3, 3), (B, 3) of ``(x, y, dyaw)`` about headings ``yaw`` (B,)."""
+    turned = _rotate(yaw, group.local)
+    grad = np.stack([-turned[..., 1], turned[..., 0]], axis=-1)                 # d(R local)/dyaw
+    res = group.world - turned
+    Z = np.concatenate([np.ones(group.local.shape[:-1] + (1,)), grad, res], axis=-1)   # (B, A, n, 5)
+    C = cov.at(group.frames[:, None] - group.frames[None, :])
+    S = C[None, None] + group.var[..., None] * np.eye(len(group.frames))
+    G = np.einsum("bani,banj->bij", Z, np.linalg.solve(S, Z), optimize=True)     # Z' S^-1 Z, summed over agents
+    A = np.zeros((len(yaw), 3, 3))
+    A[:, 0, 0] = A[:, 1, 1] = G[:, 0, 0]
+    A[:, 0, 2] = A[:, 2, 0] = G[:, 0, 1]
+    A[:, 1, 2] = A[:, 2, 1] = G[:, 0, 2]
+    A[:, 2, 2] = G[:, 1, 1] + G[:, 2, 2]
+    b = np.stack([G[:, 0, 3], G[:, 0, 4], G[:, 1, 3] + G[:, 2, 4]], axis=-1)
+    return A, b
+
+
+def gls_pose(groups: list[PointGroup], start: np.ndarray, cov: LagCovariance, iterations: int = 3,
+             chunk: int = 128) -> np.ndarray:
+    """(B, 3) ``(x, y, yaw)`` with ``world ~ R(yaw) local + (x, y)``, by ``iterations`` Gauss-Newton
+    steps of generalised least squares from ``start`` (B, 3). A window whose equations are
+    singular (no agent, or one that does not move) keeps its start; so does a non-finite start."""
+    pose = np.array(start, np.float64, copy=True)
+    B = len(pose)
+    for _ in range(iterations):
+        A, b = np.zeros((B, 3, 3)), np.zeros((B, 3))
+        yaw = np.nan_to_num(pose[:, 2])
+        for lo in range(0, B, chunk):   # bounded memory: (chunk, A, n, n) covariances at a time
+            sl = slice(lo, lo + chunk)
+            for g in groups:
+                part = PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames)
+                a_, b_ = _normal_equations(part, yaw[sl], cov)
+                A[sl] += a_
+                b[sl] += b_
+        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
+        good = np.isfinite(pose).all(1) & (np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12)
+        if not good.any():
+            break
+        sol = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+        pose[good] = np.column_stack([sol[:, :2], yaw[good] + sol[:, 2]])
+    return pose

@@ -73,7 +73,7 @@ TABLE1_FIXED := baselines/configs/paper_table1_fixed.toml
 CHECKPOINTS := --checkpoints leaderboard/checkpoints --keep
 leaderboard: $(STAMP)
 	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
-	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj
+	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
 	$(BIN)/oostraj run-plan $(TABLE1_FIXED) --results leaderboard/results --workers 2
 	$(BIN)/oostraj run-plan $(TABLES_V2) --results leaderboard/results --workers 2
 	for t in $(V2_TASKS); do \

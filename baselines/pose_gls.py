@@ -81,7 +81,7 @@ class PointGroup:
     frames: np.ndarray
 
 
-def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+def rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Vectors ``v`` (B, ..., 2) turned by ``yaw`` (B,) rad."""
     shape = (len(yaw),) + (1,) * (v.ndim - 2)
     c, s = np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)
@@ -90,7 +90,7 @@ def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def _normal_equations(group: PointGroup, yaw: np.ndarray, cov: LagCovariance) -> tuple[np.ndarray, np.ndarray]:
     """The linearised normal equations (B, 3, 3), (B, 3) of ``(x, y, dyaw)`` about headings ``yaw`` (B,)."""
-    turned = _rotate(yaw, group.local)
+    turned = rotate(yaw, group.local)
     grad = np.stack([-turned[..., 1], turned[..., 0]], axis=-1)                 # d(R local)/dyaw
     res = group.world - turned
     Z = np.concatenate([np.ones(group.local.shape[:-1] + (1,)), grad, res], axis=-1)   # (B, A, n, 5)

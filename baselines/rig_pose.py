@@ -57,7 +57,7 @@ from oostraj_bench.infra.errors import ConfigError, ModelError
 
 from oostraj_bench.baselines.ego_pinhole import check_ego_inputs
 from oostraj_bench.baselines.kalman import fix_interval
-from oostraj_bench.baselines.pose_gls import MISSING_VAR, LagCovariance, PointGroup, gls_pose, lag_covariance
+from oostraj_bench.baselines.pose_gls import MISSING_VAR, LagCovariance, PointGroup, gls_pose, lag_covariance, rotate
 from oostraj_bench.baselines.rig_pose_ego import moving_boxes, moving_from_state, moving_state
 
 
@@ -118,13 +118,6 @@ def ground_feet(pix: np.ndarray, K: np.ndarray, height_m: float, pitch: float, r
     return out
 
 
-def _rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (B, ..., 2) turned by ``yaw`` (B,) rad."""
-    shape = (len(yaw),) + (1,) * (v.ndim - 2)
-    c, s = np.cos(yaw).reshape(shape), np.sin(yaw).reshape(shape)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
-
-
 def bias_aware_align(local: np.ndarray, world: np.ndarray, w: np.ndarray, agent: np.ndarray,
                      var_white: float, var_bias: float, points_per_fix: float) -> np.ndarray:
     """(B, 3) ``(x, y, yaw)`` with ``world ~ R(yaw) local + (x, y)``, for points (B, P, 2) of agents
@@ -158,7 +151,7 @@ def bias_aware_align(local: np.ndarray, world: np.ndarray, w: np.ndarray, agent:
     cross = ((ww * (dl[..., 0] * dg[..., 1] - dl[..., 1] * dg[..., 0])).sum(1)
              + (wb * (bl[..., 0] * bg[..., 1] - bl[..., 1] * bg[..., 0])).sum(1))
     yaw = np.arctan2(cross, dot)
-    out = np.column_stack([G - _rotate(yaw, L[:, None])[:, 0], yaw])
+    out = np.column_stack([G - rotate(yaw, L[:, None])[:, 0], yaw])
     out[~(np.abs(dot) + np.abs(cross) > 0)] = np.nan
     return out
 
@@ -359,7 +352,7 @@ class RigPose:
         true footprint centre (the ``gls`` refinement's independent part)."""
         feet = box_feet(train.truth.box_obs.astype(np.float64))[:, ::self.frame_step]          # (B, T', 2)
         true = train.truth.world_obs.astype(np.float64)[:, ::self.frame_step]
-        ray = _rotate(cams["yaw"], ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9))
+        ray = rotate(cams["yaw"], ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9))
         foot = ray + np.stack([cams["x"], cams["y"]], -1)[:, None]
         along = ((true - foot) * ray).sum(-1) / np.maximum(np.linalg.norm(ray, axis=-1), 1e-9)
         out, var = {}, {}
@@ -420,7 +413,7 @@ class RigPose:
         A = int(agent.max()) + 1
         onehot = (agent[None, :] == np.arange(A)[:, None]).astype(np.float64)               # (A, P)
         for _ in range(self.align_iterations - 1):
-            e = np.nan_to_num(_rotate(pose[:, 2], local) + pose[:, None, :2] - world)         # (B, P, 2)
+            e = np.nan_to_num(rotate(pose[:, 2], local) + pose[:, None, :2] - world)         # (B, P, 2)
             # an agent's bias is not an outlier: the residual is taken about its agent's mean
             wa = np.maximum(w0 @ onehot.T, 1e-12)                                             # (B, A)
             mean = np.einsum("ap,bpk->bak", onehot, w0[..., None] * e, optimize=True) / wa[..., None]

@@ -3,7 +3,8 @@ windows' position and heading errors, the SUM with the true heading or the true 
 and where its test SUM lies (by out-of-sight reason and context count); on a moving camera the
 SUM with the true cameras put in for the observed frames, the future ones, or all.
 
-Run:  python benchmarks/rig_pose_errors.py DATASET_DIR [DATASET_DIR ...]
+Run:  python benchmarks/rig_pose_errors.py [--align] DATASET_DIR [DATASET_DIR ...]
+(``--align``: RigPose with ``pose_solver = "align"``, the pose without the GLS refinement)
 """
 
 from __future__ import annotations
@@ -55,10 +56,10 @@ def _moving(model: RigPose, inputs, truth) -> None:
         print(f"  with {name} true camera put in: SUM {_sums(den, fut[0], truth).mean():.3f}")
 
 
-def report(path: str) -> None:
-    """Fit RigPose on the dataset at ``path`` and print where its SUM comes from."""
+def report(path: str, solver: str = "gls") -> None:
+    """Fit RigPose (``pose_solver = solver``) on the dataset at ``path`` and print where its SUM comes from."""
     task = load_task(None, data=path, progress=False)
-    model = RigPose(modes=1)
+    model = RigPose(modes=1, pose_solver=solver)
     model.fit(task.train, task.val)
     inputs, truth = task.test.inputs, task.test.truth
     pred = model.predict(inputs)
@@ -78,7 +79,10 @@ def report(path: str) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
-        sys.exit("usage: python benchmarks/rig_pose_errors.py DATASET_DIR [DATASET_DIR ...]")
-    for arg in sys.argv[1:]:
-        report(arg)
+    args = sys.argv[1:]
+    solver = "align" if "--align" in args else "gls"
+    paths = [a for a in args if a != "--align"]
+    if not paths:
+        sys.exit("usage: python benchmarks/rig_pose_errors.py [--align] DATASET_DIR [DATASET_DIR ...]")
+    for arg in paths:
+        report(arg, solver)

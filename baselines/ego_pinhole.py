@@ -597,16 +597,23 @@ class EgoPinhole:
         """The ego's poses (B, T_obs + T_pred, 3) over the window: observed (odometry aligned to the
         GPS, then this window's correction from its context pairs) and planned (the last pose
         composed with the plan, its speed profile or the held speed by ``timing``, "plan" or "hold")."""
+        return self.camera_paths(inputs, (timing,))[timing]
+
+    def camera_paths(self, inputs: Inputs, timings: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """:meth:`camera_path` for each of ``timings``, the per-window correction fitted once."""
         dt = inputs.dt
         poses, travel = ego_world_poses(inputs.ego_sensor, inputs.ego_odometry, dt)
         pivot = poses[..., :2].mean(axis=1)
         corr = self.refine_corrections(inputs, poses, pivot, travel)
-        plan = inputs.ego_plan
-        if timing == "hold":
-            speed = np.nanmean(np.asarray(inputs.ego_odometry[:, -5:, 0], np.float64), axis=1)
-            plan = retime_plan(plan, np.nan_to_num(speed), dt)
-        path = np.concatenate([poses, compose_plan(poses[:, -1], plan)], axis=1)   # (B, T + Tp, 3)
-        return correct_poses(path, pivot[:, None], corr[:, None])
+        out = {}
+        for timing in timings:
+            plan = inputs.ego_plan
+            if timing == "hold":
+                speed = np.nanmean(np.asarray(inputs.ego_odometry[:, -5:, 0], np.float64), axis=1)
+                plan = retime_plan(plan, np.nan_to_num(speed), dt)
+            path = np.concatenate([poses, compose_plan(poses[:, -1], plan)], axis=1)   # (B, T + Tp, 3)
+            out[timing] = correct_poses(path, pivot[:, None], corr[:, None])
+        return out
 
     def _predict(self, inputs: Inputs, timing: str) -> Prediction:
         """:meth:`predict` with the future following the plan's ``timing`` ("plan" or "hold")."""

@@ -104,9 +104,13 @@ class MovingRig:
     def cameras(self, inputs: Inputs, timing: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """World-to-camera ``R`` (B, L, 3, 3) and ``t`` (B, L, 3) of each window's frames
         (observed, then planned), ``L = T_obs + T_pred``."""
-        path = self.pinhole().camera_path(inputs, timing or self.timing)
-        _, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size)
-        return R, t
+        timing = timing or self.timing
+        return self.cameras_by_timing(inputs, (timing,))[timing]
+
+    def cameras_by_timing(self, inputs: Inputs, timings: tuple[str, ...]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """:meth:`cameras` for each of ``timings`` (the windows' pose corrections fitted once)."""
+        paths = self.pinhole().camera_paths(inputs, timings)
+        return {k: ego_cameras(path, self.rig.as_array(), inputs.image_size)[1:] for k, path in paths.items()}
 
 
 def moving_boxes(inputs: Inputs, R: np.ndarray, t: np.ndarray, K: np.ndarray, gps: GpsNoiseConfig,
@@ -148,7 +152,7 @@ def fit_moving(train: WindowSet, K: np.ndarray, gps: GpsNoiseConfig, q: dict[str
     obs, fut = train.truth.box_obs.astype(np.float64), train.truth.box_future.astype(np.float64)
     groups = {kind: inp.target_type == kind for kind in sorted(set(inp.target_type.tolist()))}
     groups[ANY_TYPE] = np.ones(len(train), bool)
-    cameras = {timing: moving.cameras(inp, timing) for timing in TIMINGS}
+    cameras = moving.cameras_by_timing(inp, TIMINGS)
 
     def candidate_sums(timing: str, smoother: str) -> dict[str, dict[str, float]]:
         R, t = cameras[timing]

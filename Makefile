@@ -6,14 +6,31 @@ STAMP   := $(VENV)/.installed
 DEMO    := runs/demo
 export OOSTRAJ_HOME ?= $(CURDIR)/runs/cache
 
-.PHONY: demo test bench bench-paper leaderboard leaderboard-v1 clean
+.PHONY: demo test bench bench-paper leaderboard leaderboard-v1 clean lock check-identities
 
-$(STAMP): pyproject.toml
+# Every package at the version of the lock (constraints.txt; `make lock` updates it).
+LOCK    := constraints.txt
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -c $(LOCK) torch==2.13.0
+	$(BIN)/pip install --quiet -c $(LOCK) -e '.[test]'
 	touch $(STAMP)
+
+# Resolve pyproject.toml afresh (no constraints) in a scratch venv and write its versions as the
+# lock; then `make test` and `python benchmarks/check_identities.py --minis` before committing it.
+lock:
+	rm -rf .venv-lock && $(PY) -m venv .venv-lock
+	.venv-lock/bin/pip install --quiet --upgrade pip
+	.venv-lock/bin/pip install --quiet torch==2.13.0
+	.venv-lock/bin/pip install --quiet -e '.[test]'
+	{ sed -n '/^#/p' $(LOCK); .venv-lock/bin/pip freeze --exclude-editable | sed 's/+cpu$$//'; } > $(LOCK).new
+	mv $(LOCK).new $(LOCK) && rm -rf .venv-lock
+
+# Regenerate every registered synthetic task and compare its identity with identities.json
+# (hours: the full tasks; `python benchmarks/check_identities.py --minis` takes minutes).
+check-identities: $(STAMP)
+	$(BIN)/python benchmarks/check_identities.py --workers 2
 
 # The demo, in two acts (issue 15; baselines/configs/demo.toml, fits side by side on both cores):
 # 1. a camera per scene (synth-urban-static-v2-mini): reading a camera from a handful of pairs,

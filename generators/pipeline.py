@@ -32,13 +32,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from oostraj_bench import __version__
+from oostraj_bench.infra.provenance import created_with
 from oostraj_bench.geometry.camera_separation import closest
 from oostraj_bench.infra.config import from_dict, require, to_dict
 from oostraj_bench.infra.names import synthetic_scene_id
 from oostraj_bench.infra.errors import ConfigError, DataError, GenerationError, OostrajError
 from oostraj_bench.geometry.noise import GpsNoiseConfig, OdometryNoiseConfig
 from oostraj_bench.infra.progress import progress_bar
+from oostraj_bench.data.float_grid import on_grid, round_to
 from oostraj_bench.data.schema import DatasetMeta, table_from_columns
 from oostraj_bench.infra.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
 from oostraj_bench.data.storage import Dataset, parquet_bytes, write_dataset_streaming
@@ -69,6 +70,10 @@ class TaskSection:
     ``world_transform``: give every scene its own seeded rigid transform of the world frame (a
     uniform rotation about the vertical and a shift uniform in ``[-world_shift_m, world_shift_m]``
     metres per axis), applied before noise and storage (:mod:`generators.scene_plan`).
+
+    ``float_grid``: round the recording and every stored float to the float grid
+    (:mod:`oostraj_bench.data.float_grid`), so that the bytes do not depend on the machine's
+    floating-point kernels (issue 22; the moving-camera v2 tasks and every task after them).
     """
 
     name: str
@@ -79,6 +84,7 @@ class TaskSection:
     description: str = ""
     world_transform: bool = False
     world_shift_m: float = 500.0
+    float_grid: bool = False
 
     def __post_init__(self) -> None:
         require(self.n_scenes >= 3, "task.n_scenes", "an integer >= 3 (one scene per split at least)", self.n_scenes)
@@ -400,9 +406,11 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
         rec = cfg.source.record(cfg.scene, seed, scene_id)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
-    cols = scene_tables(rec, cfg, scene_id, seed, plan=plan)
-    tables = {k: table_from_columns(k, cols[k]) for k in ("agents", "tracks", "cameras")}
-    return tables, cols["buildings"].tolist(), rec.sumo_version
+    grid = cfg.task.float_grid
+    cols = scene_tables(rec.on_grid() if grid else rec, cfg, scene_id, seed, plan=plan)
+    tables = {k: table_from_columns(k, on_grid(k, cols[k]) if grid else cols[k]) for k in ("agents", "tracks", "cameras")}
+    buildings = round_to(cols["buildings"], "m") if grid else cols["buildings"]
+    return tables, buildings.tolist(), rec.sumo_version
 
 
 def _part(work: Path, scene_id: str, kind: str) -> Path:
@@ -413,11 +421,35 @@ def scene_files(cfg: GenerationConfig, index: int) -> tuple[str, dict[str, bytes
     """Run scene ``index``; return its id and its work files by name (the Parquet tables, then the
     summary ``{scene}.json``, last: it marks the scene finished). Nothing is written: a Ray task on
     another machine returns them, and the driver keeps them in its own work directory."""
-    tables, buildings, version = run_scene(cfg, index)
     scene_id = synthetic_scene_id(index)
+    return scene_id, work_files(scene_id, *run_scene(cfg, index))
+
+
+def work_files(scene_id: str, tables: dict[str, pa.Table], buildings: list[list[float]],
+               version: str) -> dict[str, bytes]:
+    """The work files of a scene run by :func:`run_scene` (its tables, buildings and simulator
+    version), by name, in the order :func:`keep_scene_files` writes them."""
     files = {_part(Path(), scene_id, kind).name: parquet_bytes(table) for kind, table in tables.items()}
     files[f"{scene_id}.json"] = json.dumps({"buildings": buildings, "version": version}).encode()
-    return scene_id, files
+    return files
+
+
+def files_digest(files: dict[str, bytes]) -> str:
+    """sha256 (hex) over a scene's work files (:func:`work_files`), in their order, each prefixed by
+    its name, a NUL and its length (8 bytes, little endian): the scene's bytes in one string, as the
+    published manifest (``identities.json``, ``first_test_scene``) holds them."""
+    h = hashlib.sha256()
+    for name, data in files.items():
+        h.update(name.encode() + b"\0" + len(data).to_bytes(8, "little"))
+        h.update(data)
+    return h.hexdigest()
+
+
+def first_test_scene_digest(config: dict[str, Any]) -> str:
+    """:func:`files_digest` of the first test scene of the task ``config`` (parsed TOML), planned
+    and run as :func:`generate` does (a held-out test seed in the environment is ignored)."""
+    cfg, splits = plan_task(parse_config(config))
+    return files_digest(scene_files(cfg, int(splits["test"][0][1:]))[1])
 
 
 def keep_scene_files(work: Path, files: dict[str, bytes]) -> None:
@@ -663,7 +695,7 @@ def dataset_meta(cfg: GenerationConfig, full: dict[str, Any], splits: dict[str, 
         config=full,
         noise=noise_config(cfg),
         camera_mode=cfg.camera.mode,
-        created_with=f"oostraj-bench {__version__}",
+        created_with=created_with(),
         extra=extra,
     )
 

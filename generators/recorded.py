@@ -10,6 +10,7 @@ the centreline of its route beyond the last recorded position (``carrier_path_ah
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +63,24 @@ class RecordedTracks:
     carrier: int = -1
     carrier_desired_speed: np.ndarray | None = None
     carrier_path_ahead: np.ndarray | None = None
+
+    def on_grid(self) -> "RecordedTracks":
+        """These tracks with every float rounded to the float grid
+        (:mod:`oostraj_bench.data.float_grid`): positions, sizes, junctions and the path ahead to
+        1e-3 m, headings to 1e-5 rad, the desired speed to 1e-3 m/s. What the pipeline computes
+        from them then starts from the same bits on every machine, whatever the simulator's
+        arithmetic did in the last ulps."""
+        from oostraj_bench.data.float_grid import round_to
+
+        def opt(a: np.ndarray | None, unit: str) -> np.ndarray | None:
+            return None if a is None else round_to(a, unit)
+
+        return dataclasses.replace(
+            self, length=round_to(self.length, "m"), width=round_to(self.width, "m"),
+            height=round_to(self.height, "m"), x=round_to(self.x, "m"), y=round_to(self.y, "m"),
+            heading=round_to(self.heading, "rad"), junctions=round_to(self.junctions, "m").reshape(-1, 2),
+            carrier_desired_speed=opt(self.carrier_desired_speed, "m/s"),
+            carrier_path_ahead=opt(self.carrier_path_ahead, "m"))
 
 
 #: Speed (m/s) below which a carrier counts as stopped.

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pyarrow.compute as pc
 
+from oostraj_bench.infra.provenance import describe
 from oostraj_bench.geometry.camera_separation import closest, pose_of
 from oostraj_bench.data.schema import CAMERA_ROTATION
 from oostraj_bench.data.storage import Dataset
@@ -93,6 +94,7 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
         "hz": ds.meta.hz,
         "camera_mode": ds.meta.camera_mode,
         "content_hash": ds.meta.content_hash,
+        "created_with": ds.meta.created_with,
         "protocol": spec.protocol,
         "rows": tr.num_rows,
         "agents": {str(k): int((types == k).sum()) for k in sorted(set(types.tolist()))},
@@ -120,6 +122,7 @@ def format_info(info: dict[str, Any]) -> str:
         f"dataset      {info['name']}  ({info['source']}, {info['hz']:g} Hz, camera {info['camera_mode']}, "
         f"protocol {info['protocol']})",
         f"content hash {info['content_hash']}",
+        *(f"{'made with' if i == 0 else '':<12} {line}" for i, line in enumerate(describe(info["created_with"]))),
         f"rows         {info['rows']} ({info['in_image_rows']} in the image, {info['visible_rows']} visible)",
         "agents       " + ", ".join(plural(n, k) for k, n in info["agents"].items()),
     ]

@@ -111,7 +111,7 @@ class DatasetMeta:
     config: dict[str, Any]
     noise: dict[str, Any]
     camera_mode: str
-    created_with: str
+    created_with: str | dict[str, Any]
     schema_version: int = SCHEMA_VERSION
     content_hash: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -130,6 +130,8 @@ class DatasetMeta:
         if not (isinstance(self.hz, (int, float)) and self.hz > 0):
             raise DataError(f"{where}: hz: expected a rate > 0, got {self.hz!r}")
         check_task_name(self.name, f"{where}: name")
+        if not isinstance(self.created_with, (str, dict)):
+            raise DataError(f"{where}: created_with: expected a string or an object, got {type(self.created_with).__name__}")
         if not isinstance(self.splits, dict) or set(self.splits) != set(SPLITS):
             raise DataError(f"{where}: splits: expected keys {SPLITS}, got {sorted(self.splits)}")
         seen: dict[str, str] = {}

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from oostraj_bench.infra.version import __version__
+from oostraj_bench.infra.provenance import created_with
 from oostraj_bench.infra.errors import DataError
 from oostraj_bench.data.schema import DatasetMeta, cameras_columns, table_from_columns
 from oostraj_bench.data.storage import Dataset
@@ -83,7 +83,7 @@ def build_dataset(scenes: list[SceneData], *, name: str, source: str, source_ver
         cameras = table_from_columns("cameras", {k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
     meta = DatasetMeta(name=name, source=source, source_version=source_version, hz=float(hz), splits=splits,
                        config=config, noise=noise, camera_mode="static" if cameras is not None else "unknown",
-                       created_with=__version__,
+                       created_with=created_with(),
                        extra={"image_size": [int(image_size[0]), int(image_size[1])], **(extra or {})})
     meta.validate()
     return Dataset(meta=meta, agents=table_from_columns("agents", {k: np.asarray(v) for k, v in agents.items()}),

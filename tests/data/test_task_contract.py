@@ -1,7 +1,11 @@
 """The contract every registered synthetic task keeps, on one test scene of its mini, planned and
 run as :func:`generators.pipeline.generate` does (:func:`plan_task`, :func:`run_scene`):
 
-* the scene is deterministic: run twice, its tables are the same bytes;
+* the scene is deterministic, on every CPU: run here and in fresh interpreters with numpy's and
+  OpenCV's CPU dispatch as is, without AVX-512, and without AVX2 and AVX-512, its work files are
+  the same bytes, and the bytes the published manifest (``identities.json``) holds for it; a task
+  on the float grid keeps them also when every transcendental numpy function moves its result by
+  an ulp (``scene_digests.py --ulp-jitter``: what another machine's math kernels do);
 * its tables follow the schema;
 * its cameras fit the camera mode: a static camera is one row of frame -1; a moving camera is one
   row per frame of the scene (its carrier's frames, every track on one of them), with the ego
@@ -15,7 +19,12 @@ simulators: a source registered there alone is parsed, recorded, annotated and s
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
+import subprocess
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,7 +33,7 @@ import pytest
 
 from oostraj_bench.generators import sources
 from oostraj_bench.generators.pipeline import (GenerationConfig, dataset_meta, normalized_config, parse_config, plan_task,
-                                 run_scene)
+                                 run_scene, work_files, files_digest)
 from oostraj_bench.generators.recorded import RecordedTracks
 from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError
@@ -33,6 +42,11 @@ from oostraj_bench.data.storage import Dataset, parquet_bytes
 from oostraj_bench.data.tasks import default_registry, read_task_config
 from oostraj_bench.data.samples import window_spec
 from oostraj_bench.data.windows import count_windows
+from scene_digests import install_ulp_jitter
+
+ROOT = Path(__file__).resolve().parents[2]
+DIGESTS = Path(__file__).with_name("scene_digests.py")
+MANIFEST = ROOT / "identities.json"
 
 REGISTRY = default_registry()
 #: Every registered synthetic task's mini (a real-data task has no producer).
@@ -49,24 +63,70 @@ class Scene:
     cfg: GenerationConfig
     splits: dict[str, list[str]]
     scene_id: str
-    runs: tuple[tuple[dict[str, pa.Table], list[list[float]], str], ...]
+    run: tuple[dict[str, pa.Table], list[list[float]], str]
 
     @property
     def tables(self) -> dict[str, pa.Table]:
-        return self.runs[0][0]
+        return self.run[0]
+
+    @property
+    def digest(self) -> str:
+        """sha256 of the scene's work files, as ``scene_digests.py`` takes it."""
+        return files_digest(work_files(self.scene_id, *self.run))
 
 
 def _first_test_scene(task: str) -> Scene:
     config = read_task_config(REGISTRY.get(task))
     cfg, splits = plan_task(parse_config(config))
     scene_id = splits["test"][0]
-    index = int(scene_id[1:])
-    runs = tuple(run_scene(cfg, index) for _ in range(2))
-    return Scene(task, config, cfg, splits, scene_id, runs)
+    return Scene(task, config, cfg, splits, scene_id, run_scene(cfg, int(scene_id[1:])))
+
+
+#: numpy's and OpenCV's CPU dispatch in each fresh interpreter: as is but without AVX-512, and
+#: without AVX2 and AVX-512 (a feature this CPU lacks is already off, and OpenCV says so on stderr).
+NO_AVX512 = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+             "OPENCV_CPU_DISABLE": "AVX512F,AVX512-SKX,AVX512-CLX"}
+NO_AVX2 = {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
+           "OPENCV_CPU_DISABLE": "AVX,AVX2,FMA3,FP16,AVX_VNNI,AVX512F,AVX512-SKX,AVX512-CLX"}
+#: Tasks on the float grid: they must also keep their bytes under ``--ulp-jitter``.
+GRIDDED = [t for t in MINIS if parse_config(read_task_config(REGISTRY.get(t))).task.float_grid]
+
+
+def _start(env: dict[str, str], args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(DIGESTS), *args], env={**os.environ, **env}, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _digests(proc: subprocess.Popen) -> dict[str, str]:
+    out, err = proc.communicate(timeout=1200)
+    assert proc.returncode == 0, err[-2000:]
+    return json.loads(out)
+
+
+@pytest.fixture(scope="module")
+def dispatch_runs() -> dict[str, subprocess.Popen]:
+    """The first test scene of every mini in fresh interpreters under each dispatch setting,
+    started at once (they run beside this process's own runs; read with :func:`_digests`)."""
+    procs = {"no AVX-512": _start(NO_AVX512, MINIS), "no AVX2, no AVX-512": _start(NO_AVX2, MINIS),
+             "ulp jitter": _start({}, ["--ulp-jitter", *GRIDDED])}
+    yield procs
+    for p in procs.values():
+        p.kill()
+        p.wait()
+
+
+@pytest.fixture(scope="module")
+def dispatch_digests(dispatch_runs: dict[str, subprocess.Popen]) -> dict[str, dict[str, str]]:
+    return {name: _digests(p) for name, p in dispatch_runs.items()}
+
+
+@pytest.fixture(scope="module")
+def manifest() -> dict:
+    return json.loads(MANIFEST.read_text())
 
 
 @pytest.fixture(scope="module", params=MINIS)
-def scene(request: pytest.FixtureRequest) -> Scene:
+def scene(request: pytest.FixtureRequest, dispatch_runs: dict[str, subprocess.Popen]) -> Scene:
     return _first_test_scene(request.param)
 
 
@@ -75,11 +135,31 @@ def test_every_registered_source_has_a_mini() -> None:
     assert set(tasks.values()) == set(sources.SOURCES), tasks
 
 
-def test_the_scene_is_deterministic(scene: Scene) -> None:
-    (a, buildings_a, version_a), (b, buildings_b, version_b) = scene.runs
-    for kind in KINDS:
-        assert parquet_bytes(a[kind]) == parquet_bytes(b[kind]), f"{scene.task} {scene.scene_id}: {kind}"
-    assert buildings_a == buildings_b and version_a == version_b
+def test_the_scene_is_the_same_bytes_on_every_cpu(scene: Scene, dispatch_digests: dict[str, dict[str, str]],
+                                                   manifest: dict) -> None:
+    here = scene.digest
+    for setting, digests in dispatch_digests.items():
+        if setting == "ulp jitter" and scene.task not in GRIDDED:
+            continue
+        assert digests[scene.task] == here, f"{scene.task} {scene.scene_id}: other bytes with {setting}"
+    published = manifest["tasks"][scene.task]["first_test_scene"]
+    assert here == published, (f"{scene.task} {scene.scene_id}: its bytes moved from the published manifest "
+                               "(identities.json); see README 'Identities' for how to update it")
+
+
+def test_the_moving_camera_tasks_are_on_the_float_grid() -> None:
+    moving = [t for t in MINIS if parse_config(read_task_config(REGISTRY.get(t))).camera.mode == "ego"]
+    assert moving and set(moving) <= set(GRIDDED)
+
+
+def test_ulp_jitter_moves_the_bytes_of_a_task_off_the_grid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The jitter is a real perturbation: a task that predates the grid (its bytes happen not to
+    move with x86 dispatch) gives other bytes under it."""
+    task = "synth-urban-static-v2-mini"
+    assert task not in GRIDDED
+    before = _first_test_scene(task).digest
+    install_ulp_jitter(monkeypatch.setattr)
+    assert _first_test_scene(task).digest != before
 
 
 def test_the_tables_follow_the_schema(scene: Scene) -> None:
@@ -118,7 +198,7 @@ def test_the_cameras_fit_the_camera_mode(scene: Scene) -> None:
 
 def test_the_scene_has_a_window(scene: Scene) -> None:
     full = normalized_config(scene.cfg, scene.config)
-    tables, buildings, version = scene.runs[0]
+    tables, buildings, version = scene.run
     split = next(k for k, ids in scene.splits.items() if scene.scene_id in ids)
     one = {k: [scene.scene_id] if k == split else [] for k in ("train", "val", "test")}
     meta = dataset_meta(scene.cfg, full, one, {scene.scene_id: {"buildings": buildings, "version": version}})

@@ -1,0 +1,88 @@
+"""Run the first test scene of tasks, as ``generate`` plans and runs it, and print a digest of its bytes.
+
+Run as a script in a fresh interpreter, so that the caller chooses numpy's and OpenCV's CPU
+dispatch through the environment (``NPY_DISABLE_CPU_FEATURES``, ``OPENCV_CPU_DISABLE``) before
+they load::
+
+    python tests/data/scene_digests.py [--ulp-jitter] TASK [TASK ...]
+
+prints one JSON object ``{task: sha256}`` on stdout: the sha256 over the scene's work files
+(:func:`generators.pipeline.files_digest`: its Parquet tables and its summary, each prefixed by
+its name and length), the bytes ``generate`` assembles the dataset from.
+
+``--ulp-jitter`` stands in for a machine whose math kernels differ from this one's in the last
+bit: every transcendental ufunc of numpy the code (the project's and highway-env's) calls through
+the ``numpy`` module, and ``numpy.dot``, returns its result moved by one ulp, up or down as the
+result's last bit says. It is what AVX-512's SVML kernels, another libm or another BLAS kernel
+do to a result; a task on the float grid (:mod:`oostraj_bench.data.float_grid`) must keep its
+bytes under it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+#: The functions ``--ulp-jitter`` moves by an ulp: those whose results are not IEEE-exact and whose
+#: kernels depend on the machine (sqrt, + and * are exact everywhere).
+JITTERED = ("sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh", "exp", "expm1",
+            "exp2", "log", "log1p", "log2", "log10", "hypot", "power", "cbrt", "dot")
+
+
+def _nudge(value):
+    """``value`` with every float moved by one ulp (towards +inf where its last bit is set, else
+    towards -inf); complex parts each; anything else as given."""
+    if isinstance(value, tuple):
+        return tuple(_nudge(v) for v in value)
+    a = np.asarray(value)
+    if a.dtype.kind == "c":
+        return _nudge(a.real) + 1j * _nudge(a.imag)
+    if a.dtype.kind != "f":
+        return value
+    bits = a.view(np.uint32 if a.dtype == np.float32 else np.uint64) if a.dtype.itemsize in (4, 8) else None
+    if bits is None:
+        return value
+    up = (bits & 1).astype(bool)
+    out = np.nextafter(a, np.where(up, np.inf, -np.inf).astype(a.dtype))
+    return out[()] if a.ndim == 0 else out
+
+
+def install_ulp_jitter(assign=setattr) -> None:
+    """Replace :data:`JITTERED` in the ``numpy`` module by versions whose results move by an ulp
+    (through ``assign(module, name, value)``: pytest's ``monkeypatch.setattr`` undoes it)."""
+    def wrap(fn):
+        def jittered(*args, **kwargs):
+            result = _nudge(fn(*args, **kwargs))
+            out = kwargs.get("out")
+            if out is not None:
+                target = out[0] if isinstance(out, tuple) else out
+                np.copyto(target, result)
+                return target
+            return result
+        return jittered
+
+    for name in JITTERED:
+        assign(np, name, wrap(getattr(np, name)))
+
+
+def scene_digest(task: str) -> str:
+    """The digest of the first test scene of registered ``task``
+    (:func:`generators.pipeline.first_test_scene_digest`)."""
+    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.generators.pipeline import first_test_scene_digest
+
+    return first_test_scene_digest(read_task_config(default_registry().get(task)))
+
+
+def main(argv: list[str]) -> int:
+    tasks = [a for a in argv if a != "--ulp-jitter"]
+    if "--ulp-jitter" in argv:
+        install_ulp_jitter()
+    print(json.dumps({t: scene_digest(t) for t in tasks}, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -41,8 +41,9 @@ from oostraj_bench.geometry.noise import GpsNoiseConfig, OdometryNoiseConfig
 from oostraj_bench.infra.progress import progress_bar
 from oostraj_bench.data.float_grid import on_grid, round_to
 from oostraj_bench.data.schema import DatasetMeta, table_from_columns
-from oostraj_bench.infra.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
-from oostraj_bench.data.storage import Dataset, parquet_bytes, write_dataset_streaming
+from oostraj_bench.infra.atomic import (atomic_directory, check_replaceable, occupied, sweep_stale, write_bytes_atomic,
+                                       write_text_atomic)
+from oostraj_bench.data.storage import Dataset, is_dataset_dir, parquet_bytes, write_dataset_streaming
 from oostraj_bench.data.tasks import held_out_test_seed
 from oostraj_bench.data.samples import window_spec
 from oostraj_bench.data.samples import WindowSpec
@@ -707,8 +708,10 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
     sweep_scene_temporaries()
     for target in (out, work_dir(out)):   # what writers of them killed mid-way left
         sweep_stale(target)
-    if out.exists() and not overwrite:
+    if occupied(out) and not overwrite:
         raise ConfigError(f"--out {out}: already exists (remove it or pass --overwrite)")
+    if overwrite:
+        check_replaceable(out, is_dataset_dir, "a dataset")
     full = normalized_config(cfg, config)
     n = cfg.task.n_scenes
     cfg, splits = plan_task(cfg, test_seed)

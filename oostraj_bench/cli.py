@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any
+from typing import Any, NoReturn
 from pathlib import Path
 
 from oostraj_bench.infra.errors import ConfigError, OostrajError
@@ -55,6 +55,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
         ensure_writable_dir(home(), "$OOSTRAJ_HOME")
     out = Path(args.out) if args.out else cache_path(name, config)
+    _free_or_replaceable(str(out), args.overwrite, "dataset")
     digest = resolve(producer)(config, out, workers=args.workers, progress=not args.no_progress,
                                overwrite=args.overwrite, **backend)
     print(f"wrote {out} (content hash {digest})")
@@ -86,14 +87,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _free_or_replaceable(out: str, overwrite: bool, what: str) -> None:
+    """Refuse ``--out`` before any work: occupied without ``--overwrite``, or with it something
+    other than a ``what`` (``dataset`` or ``checkpoint``) oostraj wrote (never deleted)."""
+    from oostraj_bench.infra.atomic import check_replaceable, occupied
+
+    if not overwrite:
+        if occupied(out):
+            raise ConfigError(f"{out}: already exists (use --overwrite to replace it)")
+        return
+    if what == "dataset":
+        from oostraj_bench.data.storage import is_dataset_dir as recognise
+    else:
+        from oostraj_bench.evaluation.checkpoint import is_checkpoint_dir as recognise
+    check_replaceable(out, recognise, f"a {what}")
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.config import load_config_file
     from oostraj_bench.evaluation.harness import load_task, train
 
     config = load_config_file(args.config) if args.config else {}
     _writable_output(args.out, "--out", directory=True)
-    if os.path.lexists(args.out) and not args.overwrite:
-        raise ConfigError(f"{args.out}: already exists (use --overwrite to replace it)")
+    _free_or_replaceable(args.out, args.overwrite, "checkpoint")
     _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, workers=args.workers, progress=not args.no_progress)
     meta = train(task, args.model, args.out, config=config, seed=args.seed, overwrite=args.overwrite)
@@ -154,8 +170,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
         config = read_task_config(default_registry().get(imp.default_task(kind, args.protocol or "paper")))
     options = {"camera_pose": args.camera_pose, "kind": kind if "kind" in imp.options else None}
     _writable_output(args.out, "--out", directory=True)
-    if os.path.lexists(args.out) and not args.overwrite:
-        raise ConfigError(f"{args.out}: already exists (use --overwrite to replace it)")
+    _free_or_replaceable(args.out, args.overwrite, "dataset")
     try:
         digest = run_import(imp.name, args.root, args.out, config, overwrite=args.overwrite,
                             progress=not args.no_progress, **options)
@@ -219,8 +234,8 @@ def _seeds(text: str) -> list[int]:
         raise ConfigError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {text!r}: expected distinct comma-separated integers, e.g. 0,1,2")
-    if min(seeds) < 0:
-        raise ConfigError(f"--seeds {text!r}: seeds must be integers >= 0")
+    if min(seeds) < 0 or max(seeds) > SEED_MAX:
+        raise ConfigError(f"--seeds {text!r}: seeds must be integers in [0, {SEED_MAX}]")
     return seeds
 
 
@@ -429,18 +444,29 @@ def _add_debug(p: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> N
         s.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP)
 
 
-#: Lower bounds of the numeric options, checked before any command runs: (attribute, option, minimum).
-NUMERIC_BOUNDS = (("seed", "--seed", 0), ("n_boot", "--n-boot", 1), ("workers", "--workers", 1),
-                  ("bootstrap_seed", "--bootstrap-seed", 0))
+#: Bounds of the numeric options, checked before any command runs: (attribute, option, minimum,
+#: maximum or None). A seed is a 32-bit unsigned integer: every generator (numpy's, torch's) takes it.
+SEED_MAX = 2**32 - 1
+NUMERIC_BOUNDS = (("seed", "--seed", 0, SEED_MAX), ("n_boot", "--n-boot", 1, None), ("workers", "--workers", 1, None),
+                  ("bootstrap_seed", "--bootstrap-seed", 0, SEED_MAX))
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
-    """Refuse out-of-range numeric options (a negative seed, no bootstrap resample, no worker)
-    in one line before any work."""
-    for attr, option, low in NUMERIC_BOUNDS:
+    """Refuse out-of-range numeric options (a negative or over-large seed, no bootstrap resample,
+    no worker) in one line before any work."""
+    for attr, option, low, high in NUMERIC_BOUNDS:
         value = getattr(args, attr, None)
-        if value is not None and value < low:
-            raise ConfigError(f"{option} {value}: expected an integer >= {low}")
+        if value is not None and (value < low or (high is not None and value > high)):
+            expected = f"an integer in [{low}, {high}]" if high is not None else f"an integer >= {low}"
+            raise ConfigError(f"{option} {value}: expected {expected}")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``oostraj: error: ...``, exit status 2), like
+    every other user error, instead of the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
 def _backend_args(s: argparse.ArgumentParser, what: str, same: str) -> None:
@@ -464,7 +490,7 @@ def _backend_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 def build_parser() -> argparse.ArgumentParser:
     from oostraj_bench.datasets.registry import IMPORTERS
 
-    p = argparse.ArgumentParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark",
+    p = OneLineParser(prog="oostraj", description="oostraj-bench: out-of-sight trajectory prediction benchmark",
                                 epilog="Every user error is one line 'oostraj: error: ...' on stderr, exit status 2; "
                                        "--debug (before or after the command) also prints its traceback.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -627,6 +653,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("oostraj: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (``oostraj leaderboard | head``): no traceback, and none at exit either
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

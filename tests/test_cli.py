@@ -154,7 +154,7 @@ def test_bad_model_config_unknown_task_and_corrupt_data(home: Path, tiny_dataset
     shutil.copytree(tiny_dataset, broken)
     (broken / "tracks.parquet").write_bytes(b"PAR1 garbage")
     code, _, err = evaluate(capsys, broken, home / "r", "baselines.geometric:HomographyCV")
-    assert code == 2 and "data_hash does not match the Parquet files" in err and err.count("\n") == 1
+    assert code == 2 and "tracks.parquet: its bytes differ from those dataset.json records" in err and err.count("\n") == 1
 
 
 def test_generate_errors(home: Path, capsys, tmp_path: Path) -> None:
@@ -458,3 +458,62 @@ def test_a_rig_pose_checkpoint_scores_as_the_fitted_model(home: Path, tiny_datas
     assert from_ck.timing["from_checkpoint"] == 1.0
     for key in ("sum", "mse_d", "mse_p", "min_ade_k", "miss_rate"):
         assert fitted.score.metrics[key] == from_ck.score.metrics[key], key
+
+
+def test_overwrite_replaces_only_what_oostraj_wrote(home: Path, tiny_dataset: Path, capsys) -> None:
+    """Issue 22: ``--overwrite`` deleted whatever ``--out`` named (a thesis went with it). It now
+    replaces a dataset or checkpoint oostraj wrote, refuses anything else in one line before any
+    work, and an empty directory is written into without it."""
+    thesis = home / "thesis"
+    thesis.mkdir()
+    (thesis / "thesis.tex").write_text("chapter 1")
+    note = home / "notes.txt"
+    note.write_text("keep me")
+    for out in (thesis, note):
+        code, _, err = run(capsys, "generate", "synth-urban-static-v2-mini", "--out", str(out), "--overwrite")
+        assert code == 2 and err.count("\n") == 1 and "not a dataset oostraj wrote" in err, err
+        code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data",
+                           str(tiny_dataset), "--out", str(out), "--overwrite", "--no-progress")
+        assert code == 2 and err.count("\n") == 1 and "not a checkpoint oostraj wrote" in err, err
+    # a dataset is not a checkpoint either
+    code, _, err = run(capsys, "train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data",
+                       str(tiny_dataset), "--out", str(tiny_dataset), "--overwrite", "--no-progress")
+    assert code == 2 and "not a checkpoint" in err
+    assert (thesis / "thesis.tex").read_text() == "chapter 1" and note.read_text() == "keep me"
+    assert (tiny_dataset / "dataset.json").is_file()
+    cfg = home / "small.toml"
+    cfg.write_text(SMALL_TOML)
+    empty = home / "empty"
+    empty.mkdir()
+    argv = ("train", "baselines.learned:OOSTraj", "--task", "tiny-test", "--data", str(tiny_dataset), "--out",
+            str(empty), "--config", str(cfg), "--no-progress")
+    code, _, err = run(capsys, *argv)
+    assert code == 0, err
+    assert (empty / "checkpoint.json").is_file()
+    code, _, err = run(capsys, *argv, "--overwrite")   # its own checkpoint: replaced
+    assert code == 0, err
+
+
+def test_argument_errors_are_one_line(capsys) -> None:
+    """Issue 22: argparse's usage block became one line; a seed beyond 32 bits is refused up front."""
+    for argv, words in ((("evaluate", "--seed", "1.5"), "invalid int value: '1.5'"),
+                        (("frob",), "invalid choice: 'frob'"),
+                        (("evaluate", "--task", "tiny-test", "--model", "baselines.constant:MeanBox", "--seed",
+                          str(2**63)), "expected an integer in [0, 4294967295]")):
+        try:
+            code = main(list(argv))
+        except SystemExit as exc:   # argparse's own errors exit from inside parse_args
+            code = exc.code
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and err.count("\n") == 1 and "usage:" not in err, err
+
+
+def test_a_closed_pipe_is_not_a_traceback(tmp_path: Path) -> None:
+    """Issue 22: ``oostraj leaderboard | head`` ended in a BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run(f"'{sys.executable}' -m oostraj_bench.cli leaderboard --results leaderboard/results | head -1",
+                          shell=True, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+                          executable="/bin/bash", timeout=300)
+    assert proc.stdout.startswith("#") and "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr

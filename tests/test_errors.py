@@ -236,17 +236,18 @@ def _argv(cmd: str, data: Path, tmp_path: Path) -> list[str]:
 
 @pytest.mark.parametrize("cmd", ["evaluate", "train", "score", "oracle", "export"])
 def test_a_negative_seed_is_refused_before_any_work(models, data: Path, tmp_path: Path, capsys, cmd: str) -> None:
-    code, _, err = run(capsys, *_argv(cmd, data, tmp_path), "--seed", "-1")
-    one_line_error(code, err, "--seed -1: expected an integer >= 0")
+    for seed in ("-1", str(2**32), str(2**63)):   # issue 22: 2**63 was accepted, then failed in a fit
+        code, _, err = run(capsys, *_argv(cmd, data, tmp_path), "--seed", seed)
+        one_line_error(code, err, f"--seed {seed}: expected an integer in [0, 4294967295]")
     assert [f for f in files_under(tmp_path) if f != "plan.toml"] == []
 
 
 def test_negative_seeds_in_seeds_and_in_a_plan_are_refused(models, data: Path, tmp_path: Path, capsys) -> None:
     code, _, err = run(capsys, *_argv("evaluate", data, tmp_path), "--seeds", "0,-2")
-    one_line_error(code, err, "--seeds '0,-2': seeds must be integers >= 0")
+    one_line_error(code, err, "--seeds '0,-2': seeds must be integers in [0, 4294967295]")
     code, _, err = run(capsys, "run-plan", str(_plan(tmp_path, "[0, -1]")), "--data", f"{TASK}={data}",
                        "--results", str(tmp_path / "out"))
-    one_line_error(code, err, "plan.toml: seeds: expected a list of distinct integers >= 0")
+    one_line_error(code, err, "plan.toml: seeds: expected a list of distinct integers in [0, 4294967295]")
     assert not (tmp_path / "out").exists()
 
 
@@ -483,6 +484,7 @@ def test_oostraj_home_that_is_a_regular_file_is_refused(models, tmp_path: Path, 
 
 def test_train_refuses_an_existing_checkpoint_before_fitting(models, data: Path, tmp_path: Path, capsys) -> None:
     (tmp_path / "ck").mkdir()
+    (tmp_path / "ck" / "notes.txt").write_text("mine")   # an empty directory is free to write into
     code, _, err = run(capsys, "train", "errcase_models:FitBoom", "--task", TASK, "--data", str(data),
                        "--out", str(tmp_path / "ck"), "--no-progress")
     one_line_error(code, err, "ck: already exists (use --overwrite to replace it)")

@@ -94,15 +94,31 @@ def write_parquet_stream(path: Path, tables: Iterator[pa.Table], kind: str) -> N
             writer.close()
 
 
+def is_dataset_dir(path: Path) -> bool:
+    """Whether directory ``path`` is a dataset this package wrote: ``dataset.json`` and nothing
+    but the tables beside it (what ``--overwrite`` may replace)."""
+    names = {p.name for p in path.iterdir()}
+    return "dataset.json" in names and names <= {"dataset.json", *(f"{k}.parquet" for k in TABLE_FILES)}
+
+
 def file_hash(paths: list[Path]) -> str:
     """:func:`~oostraj_bench.data.identity.data_digest` of files, read in chunks."""
+    return file_hashes(paths)[0]
+
+
+def file_hashes(paths: list[Path]) -> tuple[str, dict[str, str]]:
+    """:func:`file_hash` of ``paths`` and each file's own sha256 by name, in one read."""
     h = hashlib.sha256()
+    each: dict[str, str] = {}
     for p in paths:
         h.update(p.stat().st_size.to_bytes(8, "little"))
+        one = hashlib.sha256()
         with open(p, "rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 22), b""):
                 h.update(chunk)
-    return h.hexdigest()
+                one.update(chunk)
+        each[p.name] = one.hexdigest()
+    return h.hexdigest(), each
 
 
 def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable[[str], Iterator[pa.Table] | None],
@@ -113,7 +129,7 @@ def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable
     no such table). Returns the identity, equal to :func:`write_dataset`'s on the same rows.
     """
     meta.validate()
-    with atomic_directory(path, overwrite=overwrite) as tmp:
+    with atomic_directory(path, overwrite=overwrite, recognise=is_dataset_dir, what="a dataset") as tmp:
         files = []
         for kind in TABLE_FILES:
             stream = parts(kind)
@@ -122,7 +138,8 @@ def write_dataset_streaming(path: str | Path, meta: DatasetMeta, parts: Callable
             f = tmp / f"{kind}.parquet"
             write_parquet_stream(f, stream, kind)
             files.append(f)
-        meta = with_identity(meta, file_hash(files))
+        data_hash, each = file_hashes(files)
+        meta = with_identity(dataclasses.replace(meta, file_digests=each), data_hash)
         (tmp / "dataset.json").write_text(dumps_meta(meta))
     return meta.content_hash
 
@@ -150,8 +167,10 @@ def write_dataset(path: str | Path, ds: Dataset, overwrite: bool = False) -> str
             continue
         validate_table(tables[kind], kind, f"{kind}.parquet")
         blobs[kind] = parquet_bytes(tables[kind])
-    meta = with_identity(ds.meta, data_digest([blobs[k] for k in TABLE_FILES if k in blobs]))
-    with atomic_directory(path, overwrite=overwrite) as tmp:
+    each = {f"{k}.parquet": hashlib.sha256(b).hexdigest() for k, b in blobs.items()}
+    meta = with_identity(dataclasses.replace(ds.meta, file_digests=each),
+                         data_digest([blobs[k] for k in TABLE_FILES if k in blobs]))
+    with atomic_directory(path, overwrite=overwrite, recognise=is_dataset_dir, what="a dataset") as tmp:
         for kind, blob in blobs.items():
             (tmp / f"{kind}.parquet").write_bytes(blob)
         (tmp / "dataset.json").write_text(dumps_meta(meta))
@@ -217,13 +236,21 @@ def read_dataset(path: str | Path, verify_hash: bool = True) -> Dataset:
     for kind in TABLE_FILES:
         f = root / f"{kind}.parquet"
         if not f.is_file():
-            if kind == "cameras":
+            if kind == "cameras" and meta.camera_mode == "unknown":
                 tables[kind] = None
                 continue
-            raise DataError(f"{f}: not found")
+            why = f" (dataset.json's camera mode is {meta.camera_mode!r}: its cameras are in this file)" \
+                if kind == "cameras" else ""
+            raise DataError(f"{f}: not found{why}")
         files.append(f)
     if verify_hash:  # streamed, before parsing: nothing unverified is parsed
-        check_identity(meta, file_hash(files), root / "dataset.json")
+        data_hash, each = file_hashes(files)
+        for name, digest in each.items():
+            recorded = meta.file_digests.get(name)
+            if recorded is not None and recorded != digest:
+                raise DataError(f"{root / name}: its bytes differ from those dataset.json records (corrupted or "
+                                "edited: regenerate or re-download the dataset)")
+        check_identity(meta, data_hash, root / "dataset.json")
     for f in files:
         kind = f.name.split(".")[0]
         try:

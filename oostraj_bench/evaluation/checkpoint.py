@@ -43,6 +43,15 @@ def supports_checkpoints(model: Any, spec: str) -> None:
             raise ModelError(f"{spec}: the model has no {meth}(directory) method, so it cannot be checkpointed")
 
 
+def is_checkpoint_dir(path: Path) -> bool:
+    """Whether directory ``path`` is a checkpoint this package wrote (its ``checkpoint.json`` names
+    :data:`CHECKPOINT_FORMAT`): what ``train --overwrite`` may replace."""
+    try:
+        return json.loads((path / META_FILE).read_text(encoding="utf-8")).get("format") == CHECKPOINT_FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def write_meta(directory: Path, meta: CheckpointMeta) -> None:
     """Write ``checkpoint.json`` into ``directory`` (part of an atomic directory write)."""
     meta.date = meta.date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")

@@ -30,7 +30,8 @@ import numpy as np
 
 from oostraj_bench.infra.version import __version__
 from oostraj_bench.infra.atomic import atomic_directory
-from oostraj_bench.evaluation.checkpoint import CheckpointMeta, check_for_task, read_meta, supports_checkpoints, write_meta
+from oostraj_bench.evaluation.checkpoint import (CheckpointMeta, check_for_task, is_checkpoint_dir, read_meta,
+                                                 supports_checkpoints, write_meta)
 from oostraj_bench.infra.errors import DataError, ModelError, ScoringError, TaskError
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.names import canonical_model
@@ -143,7 +144,7 @@ def keep_checkpoint(task: TaskData, model: Any, model_spec: str, config: dict[st
     supports_checkpoints(model, model_spec)
     meta = CheckpointMeta(model_spec, dict(config), int(seed), task.task, task.dataset.meta.content_hash, dict(timing))
     try:
-        with atomic_directory(out, overwrite=overwrite) as tmp:
+        with atomic_directory(out, overwrite=overwrite, recognise=is_checkpoint_dir, what="a checkpoint") as tmp:
             call_model(model_spec, "save", model.save, tmp)
             write_meta(tmp, meta)
     except FileExistsError:

@@ -83,9 +83,10 @@ def _keys(d: dict, where: str, allowed: set[str], required: set[str]) -> None:
 
 
 def _seed_list(seeds: Any, where: str) -> list[int]:
-    if (not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                                                                for s in seeds) or len(set(seeds)) != len(seeds)):
-        raise ConfigError(f"{where}: expected a list of distinct integers >= 0")
+    if (not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                                and 0 <= s < 2**32 for s in seeds)
+            or len(set(seeds)) != len(seeds)):
+        raise ConfigError(f"{where}: expected a list of distinct integers in [0, 4294967295]")
     return seeds
 
 

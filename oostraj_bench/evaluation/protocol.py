@@ -183,6 +183,10 @@ def validate_prediction(pred: Any, inputs: Inputs, spec: str) -> Prediction:
         raise ModelError(f"{spec}: prediction.future_box: K = {fut.shape[1]} modes, but the board scores "
                          f"minADE-{MAX_MODES}/minFDE-{MAX_MODES}: return at most {MAX_MODES} (the most probable)")
     prob = None
+    if pred.future_prob is None and fut.ndim == 4 and fut.shape[1] > 1:
+        raise ModelError(f"{spec}: prediction.future_prob: K = {fut.shape[1]} modes without their probabilities: "
+                         f"give future_prob (B, K) (the single-mode metrics score the most probable mode), "
+                         f"or return one mode")
     if pred.future_prob is not None:
         if fut.ndim != 4:
             raise ModelError(f"{spec}: prediction.future_prob: given for a single-mode future_box")

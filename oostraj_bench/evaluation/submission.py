@@ -98,13 +98,34 @@ _SCALARS = {"dt": lambda a: float(a), "horizon": lambda a: int(a), "image_size":
 _SCALAR_SHAPES = {"dt": (), "horizon": (), "image_size": (2,)}
 
 
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` file ``path``, read without pickle; a file that is not a zip
+    archive of ``.npy`` arrays (text, a lone ``.npy``, a truncated download), or one whose arrays
+    need pickle, is a one-line :class:`DataError` saying which."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if head[:2] != b"PK":
+        what = "empty" if not head else "a .npy array, not an archive of them" if head[:4] == b"\x93NUM" else \
+            f"it begins with {head!r}"
+        raise DataError(f"{path}: not a .npz file (a zip archive of .npy arrays, as numpy.savez writes): {what}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise DataError(f"{path}: an array holds Python objects (pickled), which are never loaded: "
+                            "store numbers and strings only") from None
+        raise DataError(f"{path}: not a readable .npz file ({exc})") from None
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise DataError(f"{path}: not a readable .npz file ({exc})") from None
+
+
 def _read_inputs_npz(p: Path) -> dict[str, np.ndarray]:
     """Every array of an exported inputs file, checked for its version and for unknown names."""
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise DataError(f"{p}: not a readable .npz file without pickle ({exc})") from None
+    data = load_npz(p)
     required = [f.name for f in dataclasses.fields(Inputs) if not _optional(f)]
     for key in ("task_hash", "window_id", "format_version", *required):
         if key not in data:
@@ -197,11 +218,7 @@ def load_truth(path: str | Path) -> Truth:
 
 
 def _read_npz(path: Path) -> tuple[str, np.ndarray, dict[str, np.ndarray]]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise DataError(f"{path}: not a readable .npz file without pickle ({exc})") from None
+    data = load_npz(path)
     for key in ("task_hash", "window_id", "denoised_box", "future_box"):
         if key not in data:
             raise DataError(f"{path}: missing array {key!r}")

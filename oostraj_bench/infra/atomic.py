@@ -17,8 +17,10 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+
+from oostraj_bench.infra.errors import ConfigError
 
 # The part of a temporary's name after ``.{target}.`` and before ``.tmp``/``.old``: the owner's
 # pid, a dot and tempfile's random letters (which never contain a dot).
@@ -173,21 +175,49 @@ def save_figure_atomic(fig, path: str | Path) -> Path:
     return out
 
 
+def occupied(path: str | Path) -> bool:
+    """Whether ``path`` holds something: a file, a link, or a directory with entries (an empty
+    directory is free to write into)."""
+    p = Path(path)
+    if not os.path.lexists(p):
+        return False
+    return not (p.is_dir() and not p.is_symlink() and not any(p.iterdir()))
+
+
+def check_replaceable(path: str | Path, recognise: Callable[[Path], bool], what: str) -> None:
+    """Refuse, in one line, to replace ``path`` unless it is free (:func:`occupied`) or a
+    directory ``recognise`` says this kind of command wrote (a ``what``): ``--overwrite`` never
+    deletes what the command did not write."""
+    p = Path(path)
+    if not occupied(p):
+        return
+    if p.is_dir() and not p.is_symlink() and recognise(p):
+        return
+    kind = "a link" if p.is_symlink() else "a directory" if p.is_dir() else "a file"
+    raise ConfigError(f"--out {p}: {kind}, not {what} oostraj wrote; --overwrite replaces nothing else "
+                      f"(move it away or choose another --out)")
+
+
 @contextlib.contextmanager
-def atomic_directory(path: str | Path, overwrite: bool = False) -> Iterator[Path]:
+def atomic_directory(path: str | Path, overwrite: bool = False,
+                     recognise: Callable[[Path], bool] | None = None, what: str = "a directory") -> Iterator[Path]:
     """Yield a temporary sibling directory; on success rename it to ``path``.
 
     On any exception the temporary directory is removed and ``path`` is left as it was. With
     ``overwrite`` an existing ``path`` is replaced (the old one is moved aside first, then
-    deleted), otherwise an existing ``path`` raises ``FileExistsError``. Stale temporaries of
-    ``path`` left by killed writers are swept first (:func:`sweep_stale`); the directory gets
-    the umask's mode.
+    deleted) where ``recognise(path)`` says it is ``what`` (:func:`check_replaceable`: anything
+    else is refused in one line, never deleted), otherwise an existing ``path`` raises
+    ``FileExistsError``; an empty directory is replaced either way. Stale temporaries of ``path``
+    left by killed writers are swept first (:func:`sweep_stale`); the directory gets the umask's
+    mode.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(target)
-    if target.exists() and not overwrite:
+    if occupied(target) and not overwrite:
         raise FileExistsError(f"{target}: already exists")
+    if overwrite and recognise is not None:
+        check_replaceable(target, recognise, what)
     tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(target), suffix=".tmp", dir=target.parent))
     old: Path | None = None
     try:

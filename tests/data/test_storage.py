@@ -28,10 +28,28 @@ def test_corrupted_parquet_is_one_clear_error(tmp_path: Path) -> None:
     p = synthetic_dataset(tmp_path / "a")
     blob = bytearray((p / "tracks.parquet").read_bytes())
     (p / "tracks.parquet").write_bytes(bytes(blob[: len(blob) // 2]))
-    with pytest.raises(DataError, match="data_hash does not match the Parquet files"):
+    with pytest.raises(DataError, match="tracks.parquet: its bytes differ from those dataset.json records"):
         read_dataset(p)  # the hash is checked before anything is parsed
     with pytest.raises(DataError, match="tracks.parquet: not a readable Parquet file"):
         read_dataset(p, verify_hash=False)
+
+
+def test_one_flipped_byte_is_refused_naming_the_file(tmp_path: Path) -> None:
+    """Issue 22: one flipped byte in a table file: refused in one line naming the file, before use;
+    a dataset written before the per-file digests still fails on the whole data hash."""
+    p = synthetic_dataset(tmp_path / "a")
+    f = p / "cameras.parquet"
+    blob = bytearray(f.read_bytes())
+    blob[len(blob) // 2] ^= 0x01
+    f.write_bytes(bytes(blob))
+    with pytest.raises(DataError) as err:
+        read_dataset(p)
+    assert str(err.value).startswith(f"{f}: its bytes differ") and "\n" not in str(err.value)
+    meta = json.loads((p / "dataset.json").read_text())
+    del meta["file_digests"]
+    (p / "dataset.json").write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="data_hash does not match the Parquet files"):
+        read_dataset(p)
 
 
 def test_edited_parquet_fails_the_hash(tmp_path: Path) -> None:
@@ -39,7 +57,7 @@ def test_edited_parquet_fails_the_hash(tmp_path: Path) -> None:
     ds = read_dataset(p)
     other = synthetic_dataset(tmp_path / "b", noise_m=1.0)
     (p / "tracks.parquet").write_bytes((other / "tracks.parquet").read_bytes())
-    with pytest.raises(DataError, match="data_hash does not match"):
+    with pytest.raises(DataError, match="tracks.parquet: its bytes differ"):
         read_dataset(p)
     assert ds.meta.content_hash != read_dataset(other).meta.content_hash
 
@@ -56,6 +74,11 @@ def test_missing_files_and_bad_meta(tmp_path: Path) -> None:
     (p / "dataset.json").write_text("{not json")
     with pytest.raises(DataError, match="dataset.json: not valid JSON"):
         read_dataset(p)
+    # issue 22: a deleted cameras.parquet was "a hash mismatch"; it is named
+    q = synthetic_dataset(tmp_path / "b")
+    (q / "cameras.parquet").unlink()
+    with pytest.raises(DataError, match=r"cameras.parquet: not found \(dataset.json's camera mode is 'static'"):
+        read_dataset(q)
 
 
 def test_schema_violation_writes_nothing(tmp_path: Path) -> None:
@@ -113,3 +136,22 @@ def test_the_stored_settings_are_typed_and_checked_at_read_time(tmp_path: Path) 
         with pytest.raises(DataError, match=match) as exc:
             read_dataset(d, verify_hash=False)
         assert "dataset.json" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_overwrite_replaces_only_a_dataset(tmp_path: Path) -> None:
+    """Issue 22: a directory of other files, or a file, at the target is refused, never deleted;
+    an empty directory is written into without ``overwrite``."""
+    from oostraj_bench.infra.errors import ConfigError
+
+    ds = read_dataset(synthetic_dataset(tmp_path / "a"))
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "thesis.tex").write_text("x")
+    (other / "dataset.json").write_text("{}")   # a dataset.json beside foreign files is not a dataset
+    with pytest.raises(ConfigError, match="not a dataset oostraj wrote"):
+        write_dataset(other, ds, overwrite=True)
+    assert (other / "thesis.tex").read_text() == "x"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    write_dataset(empty, ds)
+    assert read_dataset(empty).meta.content_hash == ds.meta.content_hash

@@ -89,9 +89,9 @@ def test_a_bad_plan_is_one_error_naming_its_key(raw: dict, match: str) -> None:
 
 @pytest.mark.parametrize("seeds", [[], [0, 0], [-1], [1.0], ["1"], [False], 3, None])
 def test_bad_seeds_are_refused_naming_where(seeds) -> None:
-    _refused(_raw(seeds=seeds), "plan: seeds: expected a list of distinct integers >= 0")
+    _refused(_raw(seeds=seeds), "plan: seeds: expected a list of distinct integers in")
     _refused(_raw(model=[_model(), _model("B", seeds=seeds)]),
-             "plan: model[1]: seeds: expected a list of distinct integers >= 0")
+             "plan: model[1]: seeds: expected a list of distinct integers in")
 
 
 @pytest.mark.parametrize("table,match", [

@@ -30,5 +30,5 @@ def test_a_models_own_seeds_override_the_plans(tiny_dataset: Path, tmp_path: Pat
 def test_bad_seed_lists_are_refused(seeds) -> None:
     for raw in ({"tasks": ["t"], "seeds": seeds, "model": [{"name": "m", "model": "a:B"}]},
                 {"tasks": ["t"], "model": [{"name": "m", "model": "a:B", "seeds": seeds}]}):
-        with pytest.raises(ConfigError, match="seeds: expected a list of distinct integers >= 0"):
+        with pytest.raises(ConfigError, match="seeds: expected a list of distinct integers in"):
             parse_plan(raw)

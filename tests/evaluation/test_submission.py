@@ -112,5 +112,11 @@ def test_malformed_prediction_files_are_refused_one_line_each(task, tiny_dataset
              denoised_box=pred.denoised_box, future_box=pred.future_box)
     code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
                        "--predictions", str(pickled), "--no-progress")
-    assert code == 2 and "without pickle" in err
+    assert code == 2 and "holds Python objects (pickled)" in err and err.count("\n") == 1
+    # issue 22: a text file named .npz was "pickled (object) data"
+    text = tmp_path / "notes.npz"
+    text.write_text("window_id,box\n")
+    code, _, err = run(capsys, "score", "--task", "tiny-test", "--data", str(tiny_dataset),
+                       "--predictions", str(text), "--no-progress")
+    assert code == 2 and "not a .npz file" in err and "begins with b'wind'" in err and "pickle" not in err, err
     assert not (tmp_path / "r").exists() or not list((tmp_path / "r").glob("*.json"))

@@ -140,7 +140,7 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
                  tasks=set(args.tasks.split(",")) if args.tasks else None, workers=args.workers,
                  threads=args.threads, checkpoints=args.checkpoints,
                  keep=set(args.keep.split(",")) if args.keep else None, **backend)
-    print(f"{n} evaluations run; the others already had records in {args.results}")
+    print(f"{n} evaluation{'' if n == 1 else 's'} run into {args.results}")
     return 0
 
 

@@ -76,3 +76,21 @@ class Sleepy(_Base):
         time.sleep(self.PREDICT_S)
         den, fut = self._ok(inputs)
         return Prediction(den, fut)
+
+
+class Slow(_Base):
+    """Sleeps in fit (a fit long enough to be interrupted, using no CPU): ``fit_s`` seconds, or
+    ``$SLOW_FIT_S`` where set (so that a resumed run of the same entries can be quick)."""
+
+    def __init__(self, fit_s: float = 3.0):
+        self.fit_s = fit_s
+
+    def fit(self, train, val=None):
+        import os
+        import time
+
+        time.sleep(float(os.environ.get("SLOW_FIT_S", self.fit_s)))
+
+    def predict(self, inputs):
+        den, fut = self._ok(inputs)
+        return Prediction(den, fut)

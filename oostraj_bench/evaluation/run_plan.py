@@ -21,6 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
+from oostraj_bench.evaluation.claims import Owner, release, try_claim
 from oostraj_bench.evaluation.plan import Plan
 from oostraj_bench.evaluation.results import ResultRecord, read_record, record_filename, write_record
 from oostraj_bench.infra.errors import ConfigError, DataError, OostrajError
@@ -189,6 +190,20 @@ def plan_jobs(plan: Plan, results: str | Path, hashes: dict[str, str], data: dic
     return jobs
 
 
+def _claim(jobs: list[PlanJob], stack: contextlib.ExitStack) -> tuple[list[PlanJob], dict[Path, Owner]]:
+    """The jobs this process claims (:mod:`oostraj_bench.evaluation.claims`; released when their
+    record is written, or when ``stack`` closes), and the owners of those another live run-plan holds."""
+    mine, held = [], {}
+    for job in jobs:
+        owner = try_claim(job.path)
+        if owner is None:
+            mine.append(job)
+            stack.callback(release, job.path)
+        else:
+            held[job.path] = owner
+    return mine, held
+
+
 def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None, only: set[str] | None = None,
              progress: bool = True, n_boot: int = 1000, log=print, tasks: set[str] | None = None,
              workers: int = 1, bootstrap_seed: int | None = None, backend: str = "local",
@@ -242,6 +257,7 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
 
     def done(job: PlanJob, rec: ResultRecord) -> None:
         path = write_record(results, rec)
+        release(job.path)
         bar.update(1)
         met = rec.score.metrics
         log(f"{job.task} {job.name} seed {job.seed}: SUM {met['sum'].mean:.2f} MSE-D {met['mse_d'].mean:.2f} "
@@ -255,6 +271,13 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
                 continue
             task = load_task(task_id, data=data.get(task_id), progress=progress, workers=workers)
             jobs = plan_jobs(plan, results, {task_id: task.dataset.meta.content_hash}, data, only, checkpoints, keep)
+            entries = sum(len(plan.seeds_of(m)) for m in plan.models if not only or m.name in only)
+            jobs, held = _claim(jobs, stack)
+            if entries > len(jobs) + len(held):
+                log(f"{task_id}: {entries - len(jobs) - len(held)} of {entries} entries already have records")
+            if held:
+                owners = ", ".join(sorted({str(o) for o in held.values()}))
+                log(f"{task_id}: {len(held)} entries skipped: another run-plan ({owners}) is fitting them")
             if not jobs:
                 continue
             bar.total += len(jobs)

@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from oostraj_bench.data.tasks import default_registry, read_task_config
-    from oostraj_bench.generators.pipeline import first_test_scene_digest
+    from oostraj_bench.generators.pipeline import first_test_scene_digest, metadata_digest
 
     reg = default_registry()
     synthetic = [t for t in reg.registration_order() if reg.get(t).producer]
@@ -93,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
         if args.update:
             entry["content_hash"] = here
+            entry["metadata"] = metadata_digest(read_task_config(reg.get(task)))
             if task.endswith("-mini"):
                 entry["first_test_scene"] = first_test_scene_digest(read_task_config(reg.get(task)))
             write_manifest(manifest)

@@ -21,6 +21,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -40,6 +41,7 @@ from oostraj_bench.infra.errors import ConfigError, DataError, GenerationError, 
 from oostraj_bench.geometry.noise import GpsNoiseConfig, OdometryNoiseConfig
 from oostraj_bench.infra.progress import progress_bar
 from oostraj_bench.data.float_grid import on_grid, round_to
+from oostraj_bench.data.identity import canonical_json, identity_fields
 from oostraj_bench.data.schema import DatasetMeta, table_from_columns
 from oostraj_bench.infra.atomic import (atomic_directory, check_replaceable, occupied, sweep_stale, write_bytes_atomic,
                                        write_text_atomic)
@@ -51,8 +53,8 @@ from oostraj_bench.data.windows import check_task_windows, count_windows
 
 from oostraj_bench.generators.output_lock import OutputBusyError, exclusive_output, lock_path  # noqa: F401 - re-exported
 from oostraj_bench.generators.workers import sweep_scene_temporaries
-from oostraj_bench.infra.processes import (Terminated, received_signals, sigterm_unwinds, stop_pool, stop_ray,
-                                           worker_init)
+from oostraj_bench.infra.processes import (Terminated, exit_quietly, received_signals, sigterm_unwinds, stop_pool,
+                                           stop_ray, worker_init)
 
 from oostraj_bench.generators.annotate import (CameraView, agents_columns, building_occlusion, ego_signals, ego_view, project,
                                  sensor_readings, static_view, tracks_columns, transformed)
@@ -221,6 +223,7 @@ V1_KEYS = {
 #: before keeps its stored config, and so its identity, when the code gains an option. The scene
 #: sources' tables keep theirs in the registry (:attr:`generators.sources.SceneSource.stored_keys`).
 V2_KEYS = {
+    "task": V1_KEYS["task"] + ("world_transform", "world_shift_m"),
     "camera": V1_KEYS["camera"] + ("placement", "lateral_m", "min_separation_m", "min_separation_deg"),
     "windows": V1_KEYS["windows"] + ("leak_free", "calib_history_s", "calib_max_agents", "calib_stride"),
 }
@@ -453,6 +456,18 @@ def first_test_scene_digest(config: dict[str, Any]) -> str:
     return files_digest(scene_files(cfg, int(splits["test"][0][1:]))[1])
 
 
+def metadata_digest(config: dict[str, Any]) -> str:
+    """sha256 (hex) of the task-defining metadata ``generate`` writes for the task ``config``
+    (parsed TOML): the canonical JSON of :func:`oostraj_bench.data.identity.identity_fields` (name,
+    source, rate, splits, stored config, noise, camera mode, image size), the half of the identity
+    that is not the tables' bytes. Cheap: no scene is run."""
+    cfg = parse_config(config)
+    planned, splits = plan_task(cfg)
+    summaries = {sid: {"buildings": [], "version": ""} for sid in splits["train"][:1]}
+    meta = dataset_meta(planned, normalized_config(cfg, config), splits, summaries)
+    return hashlib.sha256(canonical_json(identity_fields(meta))).hexdigest()
+
+
 def keep_scene_files(work: Path, files: dict[str, bytes]) -> None:
     """Write a scene's work files (:func:`scene_files`) into ``work``, each atomically, in their order."""
     for name, data in files.items():
@@ -480,7 +495,7 @@ def _scene_in_worker(cfg: GenerationConfig, index: int, work: Path) -> str:
     try:
         return run_scene_to_work(cfg, index, work)
     except Terminated as exc:
-        os._exit(int(exc.code))
+        exit_quietly(128 + exc.signum)
 
 
 def _run_local(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, bar) -> None:
@@ -498,6 +513,8 @@ def _run_local(cfg: GenerationConfig, todo: list[int], work: Path, workers: int,
                 bar.update(1)
         except BaseException as exc:
             stop_pool(ex)
+            if isinstance(exc, BrokenProcessPool) and received_signals:
+                raise Terminated(received_signals[-1]) from None   # Ctrl-C reached the workers first
             if isinstance(exc, BrokenProcessPool):
                 raise GenerationError("a worker process died (killed, or out of memory?); the finished scenes "
                                       f"are kept in {work}: run again to resume") from None
@@ -596,7 +613,7 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
         raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
     if backend not in BACKENDS:
         raise ConfigError(f"--backend: expected one of {BACKENDS}, got {backend!r}")
-    with sigterm_unwinds(), exclusive_output(out):
+    with sigterm_unwinds((signal.SIGTERM, signal.SIGINT)), exclusive_output(out):
         try:
             return _generate_locked(cfg, config, out, workers, progress, overwrite, backend, test_seed, ray_address)
         except SystemExit as exc:
@@ -718,6 +735,9 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
     scene_ids = [synthetic_scene_id(i) for i in range(n)]
     work = _open_work(out, _work_stamp(full, cfg), overwrite)
     todo = [i for i, sid in enumerate(scene_ids) if not scene_finished(work, sid)]
+    if 0 < len(todo) < n or (not todo and n):
+        print(f"oostraj: resuming {cfg.task.name}: {n - len(todo)} of {n} scenes already done in {work}",
+              file=sys.stderr)
     bar = progress_bar(total=n, desc=f"generate {cfg.task.name}", unit="scene", enabled=progress)
     bar.update(n - len(todo))
     try:

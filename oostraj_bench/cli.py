@@ -428,7 +428,7 @@ def _scoring_args(s: argparse.ArgumentParser) -> None:
     """The options shared by the commands that score a task's test windows without a model class."""
     _task_arg(s)
     s.add_argument("--seed", type=int, default=0, help="the run's seed (recorded; the bootstrap has its own)")
-    s.add_argument("--results", default="runs/results")
+    s.add_argument("--results", action=StoreOnce, default="runs/results")
     _data_arg(s)
     _bootstrap_args(s)
     _progress_arg(s)
@@ -459,6 +459,19 @@ def _check_numbers(args: argparse.Namespace) -> None:
         if value is not None and (value < low or (high is not None and value > high)):
             expected = f"an integer in [{low}, {high}]" if high is not None else f"an integer >= {low}"
             raise ConfigError(f"{option} {value}: expected {expected}")
+
+
+class StoreOnce(argparse.Action):
+    """An option that may be given once: a second ``--results`` no longer silently replaces the
+    first (one line naming both)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        seen = f"_{self.dest}_given"
+        if getattr(namespace, seen, False):
+            parser.error(f"{option_string} given twice ({getattr(namespace, self.dest)!r} and {values!r}): give it once")
+        setattr(namespace, self.dest, values)
+        setattr(namespace, seen, True)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -501,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("generate", help="generate a synthetic task's dataset")
     s.add_argument("task", nargs="?", help="a registered task id (see 'oostraj tasks')")
     s.add_argument("--config", help="a task config TOML instead of a registered task")
-    s.add_argument("--out", help="dataset directory to write (default: the task's cache under $OOSTRAJ_HOME)")
+    s.add_argument("--out", action=StoreOnce, help="dataset directory to write (default: the task's cache under $OOSTRAJ_HOME)")
     s.add_argument("--workers", type=int, default=1, help="worker processes (result does not depend on it)")
     _backend_args(s, "the scenes", "same bytes either way")
     s.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
@@ -511,7 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("train", help="fit a model on a task's train split (early stopping on val), keep a checkpoint")
     s.add_argument("model", help="module:Class, e.g. baselines.learned:OOSTraj")
     _task_arg(s)
-    s.add_argument("--out", required=True, help="checkpoint directory to write")
+    s.add_argument("--out", action=StoreOnce, required=True, help="checkpoint directory to write")
     s.add_argument("--config", help="model config (TOML or JSON): keyword arguments of the class")
     s.add_argument("--seed", type=int, default=0)
     _data_arg(s)
@@ -524,7 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("source", choices=sorted(IMPORTERS), help="; ".join(f"{k}: ROOT is {v.root}"
                                                                       for k, v in sorted(IMPORTERS.items())))
     s.add_argument("root", help="the data root (Vi-Fi: sequence folders; JRDB: the folder with labels/), or the .pkl")
-    s.add_argument("--out", required=True, help="dataset directory to write")
+    s.add_argument("--out", action=StoreOnce, required=True, help="dataset directory to write")
     s.add_argument("--protocol", choices=("paper", "clean"), help="split protocol (default: the config's, 'paper')")
     s.add_argument("--config", help="an import config TOML (default: the task's, e.g. vifi-paper)")
     s.add_argument("--kind", choices=("vifi", "jrdb"), help="oostraj-pkl: which pickle (vifi_data.pkl or jrdb.pkl)")
@@ -537,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("export", help="write a dataset in another layout")
     s.add_argument("format", choices=("oostraj-pkl",), help="oostraj-pkl: the released code's vifi_data.pkl layout")
     s.add_argument("dataset", help="a dataset directory")
-    s.add_argument("--out", required=True, help="the .pkl file to write")
+    s.add_argument("--out", action=StoreOnce, required=True, help="the .pkl file to write")
     s.add_argument("--seed", type=int, default=0, help="the seeded choices (subjects per window, windows kept)")
     s.add_argument("--types", default="pedestrian", help="agent types a subject may be, comma-separated "
                    "(default: pedestrian, as Vi-Fi; e.g. pedestrian,vehicle)")
@@ -550,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("run-plan", help="evaluate every model x task x seed of a plan (TOML) lacking a record")
     s.add_argument("plan", help="a plan file, e.g. baselines/configs/paper_tables.toml")
-    s.add_argument("--results", default="runs/results", help="directory of result records")
+    s.add_argument("--results", action=StoreOnce, default="runs/results", help="directory of result records")
     _data_arg(s, per_task=True)
     s.add_argument("--only", help="comma-separated model names of the plan")
     s.add_argument("--tasks", help="comma-separated task ids of the plan (default: all)")
@@ -574,7 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--seeds", help="several seeds, e.g. 0,1,2: one record each; the board shows mean and spread")
     s.add_argument("--name", help="display name on the board (default: the class name)")
-    s.add_argument("--results", default="runs/results", help="directory of result records")
+    s.add_argument("--results", action=StoreOnce, default="runs/results", help="directory of result records")
     _data_arg(s)
     s.add_argument("--workers", type=int, default=1, help="generation workers if the data is not cached")
     _bootstrap_args(s)
@@ -594,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--split", choices=("train", "val", "test"), default="test")
     s.add_argument("--with-truth", action="store_true",
                    help="train or val only: also write the windows' truth (truth_* arrays), to train outside the harness")
-    s.add_argument("--out", required=True, help=".npz file to write")
+    s.add_argument("--out", action=StoreOnce, required=True, help=".npz file to write")
     _data_arg(s)
     _progress_arg(s)
     s.set_defaults(fn=_cmd_export_inputs)
@@ -608,7 +621,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("migrate", help="give datasets written before identity v2 their new identity, and move "
                                        "their records (same data, no refit)")
     s.add_argument("dataset", nargs="+", help="dataset directories")
-    s.add_argument("--results", help="a directory of result records: rewrite those of these datasets' old identity")
+    s.add_argument("--results", action=StoreOnce, help="a directory of result records: rewrite those of these datasets' old identity")
     s.add_argument("--dry-run", action="store_true", help="say what would change, change nothing")
     s.set_defaults(fn=_cmd_migrate)
 
@@ -621,13 +634,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dataset", help="a dataset directory")
     s.add_argument("--scene", help="scene id (default: the first test scene)")
     s.add_argument("--frame", type=int, help="frame of the image plane (default: the scene's middle)")
-    s.add_argument("--out", help="PNG path (.png only), or a directory (existing, or ending in /) to write "
+    s.add_argument("--out", action=StoreOnce, help="PNG path (.png only), or a directory (existing, or ending in /) to write "
                                  "NAME-SCENE.png into (default: NAME-SCENE.png here)")
     s.set_defaults(fn=_cmd_plot)
 
     s = sub.add_parser("leaderboard", help="render the board from result records")
-    s.add_argument("--results", default="runs/results", help="directory of result records (default: runs/results)")
-    s.add_argument("--out", help="write Markdown here, with per-horizon figures (PNG) beside it "
+    s.add_argument("--results", action=StoreOnce, default="runs/results", help="directory of result records (default: runs/results)")
+    s.add_argument("--out", action=StoreOnce, help="write Markdown here, with per-horizon figures (PNG) beside it "
                                  "(default: stdout, unless --html is given)")
     s.add_argument("--html", help="write a static HTML page (sortable tables, figures) here")
     s.add_argument("--plan", action="append", help="a plan file whose tables (e.g. the paper's Tables 1-3) are "

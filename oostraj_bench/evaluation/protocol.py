@@ -55,23 +55,25 @@ class Model(Protocol):
     def predict(self, inputs: Inputs) -> Prediction: ...
 
 
-def load_model_class(spec: str) -> type:
-    """Import ``module:Class``; every failure is a one-line :class:`ModelError`."""
+def load_model_class(spec: str, where: str | None = None) -> type:
+    """Import ``module:Class``; every failure is a one-line :class:`ModelError` that begins with
+    ``where`` (default ``--model 'SPEC'``, the option that named it; a plan names its entry)."""
+    where = where or f"--model {spec!r}"
     if spec.count(":") != 1 or not all(spec.split(":")):
-        raise ModelError(f"--model {spec!r}: expected 'module:Class', e.g. 'baselines.geometric:HomographyCV'")
+        raise ModelError(f"{where}: expected 'module:Class', e.g. 'baselines.geometric:HomographyCV'")
     mod_name, cls_name = spec.split(":")
     try:
         mod = importlib.import_module(import_name(mod_name))
     except ImportError as exc:
-        raise ModelError(f"--model {spec!r}: cannot import module {mod_name!r} ({exc})") from exc
+        raise ModelError(f"{where}: cannot import module {mod_name!r} ({exc})") from exc
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - a model module's own failure at import
-        raise ModelError(f"--model {spec!r}: importing module {mod_name!r} raised {describe_exception(exc)}") from exc
+        raise ModelError(f"{where}: importing module {mod_name!r} raised {describe_exception(exc)}") from exc
     cls = getattr(mod, cls_name, None)
     if cls is None or not inspect.isclass(cls):
-        raise ModelError(f"--model {spec!r}: module {mod_name!r} has no class {cls_name!r}")
+        raise ModelError(f"{where}: module {mod_name!r} has no class {cls_name!r}")
     for meth in ("fit", "predict"):
         if not callable(getattr(cls, meth, None)):
-            raise ModelError(f"--model {spec!r}: class {cls_name!r} has no {meth}() method")
+            raise ModelError(f"{where}: class {cls_name!r} has no {meth}() method")
     return cls
 
 

@@ -251,8 +251,19 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         bad = sorted(tasks - set(plan.tasks))
         if bad:
             raise ConfigError(f"--tasks {bad[0]!r}: not a task of the plan {list(plan.tasks)}")
+    from oostraj_bench.evaluation.protocol import load_model_class
+
+    for m in plan.models:   # a plan's bad module path is named as the plan's, before any work
+        if not only or m.name in only:
+            load_model_class(m.model, f"plan model {m.name!r}: model {m.model!r}")
     settings = FitSettings(n_boot=n_boot, bootstrap_seed=bootstrap_seed, threads=threads)
-    bar = progress_bar(total=0, desc="run-plan", unit="fit", enabled=progress)
+    entries = sum(len(plan.seeds_of(m)) for m in plan.models if not only or m.name in only)
+    selected = [t for t in plan.tasks if not tasks or t in tasks]
+    # every entry of the selected tasks from the start (those with records count as done when
+    # their task is reached), so the total never jumps
+    bar = progress_bar(total=entries * len(selected), desc="run-plan", unit="fit", enabled=progress)
+    if progress and log is print:
+        log = bar.write   # result lines above the bar, never on its line
     count = 0
 
     def done(job: PlanJob, rec: ResultRecord) -> None:
@@ -266,13 +277,11 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
     with contextlib.ExitStack() as stack:
         ray = None   # the Ray session, opened with the first task that has fits to run
         stack.callback(bar.close)
-        for task_id in plan.tasks:   # one task's data in memory at a time
-            if tasks and task_id not in tasks:
-                continue
+        for task_id in selected:   # one task's data in memory at a time
             task = load_task(task_id, data=data.get(task_id), progress=progress, workers=workers)
             jobs = plan_jobs(plan, results, {task_id: task.dataset.meta.content_hash}, data, only, checkpoints, keep)
-            entries = sum(len(plan.seeds_of(m)) for m in plan.models if not only or m.name in only)
             jobs, held = _claim(jobs, stack)
+            bar.update(entries - len(jobs))
             if entries > len(jobs) + len(held):
                 log(f"{task_id}: {entries - len(jobs) - len(held)} of {entries} entries already have records")
             if held:
@@ -280,8 +289,6 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
                 log(f"{task_id}: {len(held)} entries skipped: another run-plan ({owners}) is fitting them")
             if not jobs:
                 continue
-            bar.total += len(jobs)
-            bar.refresh()
             if backend == "ray":
                 if ray is None:
                     from oostraj_bench.infra.ray_session import ray_session

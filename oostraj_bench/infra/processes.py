@@ -44,13 +44,17 @@ class Terminated(SystemExit):
 received_signals: list[int] = []
 
 
+def _ignore(signum: int, frame: FrameType | None) -> None:
+    """The handler of a stop signal once the first has been taken: nothing."""
+
+
 def terminating(signals: tuple[int, ...]) -> Callable[[int, FrameType | None], None]:
     """A signal handler raising :class:`Terminated` once: it ignores ``signals`` from then on,
     so that a second signal does not cut the cleanup short."""
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        for s in signals:
-            signal.signal(s, signal.SIG_IGN)
+        for s in signals:   # a no-op, not SIG_IGN: Python raises "Signal N ignored due to race
+            signal.signal(s, _ignore)   # condition" for a signal already pending under SIG_IGN
         received_signals.append(signum)
         raise Terminated(signum)
 
@@ -58,18 +62,32 @@ def terminating(signals: tuple[int, ...]) -> Callable[[int, FrameType | None], N
 
 
 @contextlib.contextmanager
-def sigterm_unwinds() -> Iterator[None]:
-    """Within: SIGTERM raises :class:`Terminated` in the main thread; the previous handler is
-    restored after. Off the main thread (where Python sets no handlers) it does nothing."""
+def sigterm_unwinds(signals: tuple[int, ...] = (signal.SIGTERM,)) -> Iterator[None]:
+    """Within: each of ``signals`` (SIGTERM; a command may add SIGINT, Ctrl-C) raises
+    :class:`Terminated` in the main thread; the previous handlers are restored after. Off the main
+    thread (where Python sets no handlers) it does nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     received_signals.clear()
-    previous = signal.signal(signal.SIGTERM, terminating((signal.SIGTERM,)))
+    handler = terminating(signals)
+    previous = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+        for s, old in previous.items():
+            signal.signal(s, signal.SIG_DFL if old is None else old)
+
+
+def exit_quietly(code: int) -> None:
+    """End this (worker) process now with ``code``, with no traceback: a second stop signal that
+    lands while it exits (Python then raises ``OSError: Signal 15 ignored due to race condition``
+    at whatever line runs) is swallowed and the exit tried again."""
+    while True:
+        try:
+            os._exit(code)
+        except BaseException:  # noqa: BLE001 - whatever a late signal raised: exit all the same
+            continue
 
 
 def _signal_on_parent_death(signum: int) -> bool:

@@ -33,7 +33,7 @@ import pytest
 
 from oostraj_bench.generators import sources
 from oostraj_bench.generators.pipeline import (GenerationConfig, dataset_meta, normalized_config, parse_config, plan_task,
-                                 run_scene, work_files, files_digest)
+                                 run_scene, work_files, files_digest, metadata_digest)
 from oostraj_bench.generators.recorded import RecordedTracks
 from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError
@@ -145,6 +145,24 @@ def test_the_scene_is_the_same_bytes_on_every_cpu(scene: Scene, dispatch_digests
     published = manifest["tasks"][scene.task]["first_test_scene"]
     assert here == published, (f"{scene.task} {scene.scene_id}: its bytes moved from the published manifest "
                                "(identities.json); see README 'Identities' for how to update it")
+
+
+SYNTHETIC = [t for t in REGISTRY.registration_order() if REGISTRY.get(t).producer]
+
+
+@pytest.mark.parametrize("task", SYNTHETIC)
+def test_the_stored_metadata_is_the_published_one(task: str, manifest: dict) -> None:
+    """The other half of the identity (the stored config, splits, noise, ...) of every registered
+    synthetic task, full ones too, is the published one: a new config key that changed what
+    ``dataset.json`` stores would move every identity."""
+    assert metadata_digest(read_task_config(REGISTRY.get(task))) == manifest["tasks"][task]["metadata"], task
+
+
+def test_the_manifest_lists_every_registered_task(manifest: dict) -> None:
+    assert set(manifest["tasks"]) == set(REGISTRY.ids())
+    for t in SYNTHETIC:
+        h = manifest["tasks"][t]["content_hash"]
+        assert h is None or (len(h) == 64 and int(h, 16) >= 0), t
 
 
 def test_the_moving_camera_tasks_are_on_the_float_grid() -> None:

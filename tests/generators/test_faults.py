@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
@@ -148,7 +149,7 @@ def _dead_pid() -> int:
 class Run:
     """A real ``oostraj generate --workers 2`` of :data:`KILL_CONFIG` in the background."""
 
-    def __init__(self, tmp_path: Path) -> None:
+    def __init__(self, tmp_path: Path, own_group: bool = False) -> None:
         self.tmp = tmp_path / "tmp"   # its TMPDIR: the scene temporaries land here
         self.tmp.mkdir(exist_ok=True)
         self.out = tmp_path / "data"
@@ -159,7 +160,7 @@ class Run:
             self.proc = subprocess.Popen(
                 [*_oostraj(), "generate", "--config", str(self.config), "--out", str(self.out), "--workers", "2",
                  "--no-progress"], cwd=REPO, env={**os.environ, "TMPDIR": str(self.tmp)},
-                stdout=subprocess.DEVNULL, stderr=err)
+                stdout=subprocess.DEVNULL, stderr=err, start_new_session=own_group)
         self.kids: list[int] = []
 
     def busy_workers(self, timeout: float = 60.0) -> list[int]:
@@ -311,6 +312,26 @@ def test_sigterm_unwinds_through_the_cleanup(tmp_path: Path) -> None:
         _wait(lambda: not [k for k in kids if _running(k)], 10, "the run's resource tracker outlived it")
     finally:
         run.stop()
+
+
+def test_ctrl_c_stops_in_one_line_and_the_rerun_says_it_resumes(tmp_path: Path) -> None:
+    """Issue 22: Ctrl-C (SIGINT to the whole process group, workers included) printed a worker's
+    traceback ("OSError: Signal 15 ignored due to race condition"); a re-run resumed silently."""
+    run = Run(tmp_path, own_group=True)
+    try:
+        run.busy_workers()
+        _wait(lambda: list(work_dir(run.out).glob("s*.json")), 120, "a finished scene")
+        os.killpg(run.proc.pid, signal.SIGINT)
+        assert run.proc.wait(30) == 128 + signal.SIGINT
+        err = run.stderr.read_text()
+        assert "Traceback" not in err and "OSError" not in err, err
+        assert err.strip().splitlines()[-1].startswith("oostraj: generate stopped by signal 2"), err
+    finally:
+        run.stop()
+    again = subprocess.run([*_oostraj(), "generate", "--config", str(run.config), "--out", str(run.out), "--workers",
+                            "2", "--no-progress"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert re.search(r"resuming faults-kill-test: [1-4] of 4 scenes already done", again.stderr), again.stderr
 
 
 def test_a_second_generate_to_the_same_out_is_refused_in_one_line(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@
    the v1 mini task's road and on the v2 mini's (5 lanes, denser, a lane-keeping ego, trucks, ego inputs).
 5. The Ray backend with 2 workers against 1 worker on 12 scenes, Ray start-up included (target >= 1.6x).
 6. Peak memory of generating 4x more scenes (target: within 10% of the smaller run).
+7. The float grid's share of generating one moving-camera scene (target <= 5%).
 
 Run: ``make bench`` (or ``python benchmarks/run.py``).
 """
@@ -207,6 +208,36 @@ def bench_memory(small: int = 3, factor: int = 4) -> dict[str, float]:
             "growth": peak[small * factor] / peak[small] - 1.0}
 
 
+def bench_float_grid(task: str = "synth-urban-ego-v2-mini") -> dict[str, float]:
+    """The float grid's cost (issue 22: at most 5% of generation): one scene of ``task`` recorded,
+    annotated and written as ``run_scene`` does, with the rounding of the recording and of every
+    stored column timed apart (seconds, and their share of the whole)."""
+    from oostraj_bench.data.float_grid import on_grid
+    from oostraj_bench.data.schema import table_from_columns
+    from oostraj_bench.data.storage import parquet_bytes
+    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.generators.pipeline import parse_config, plan_task, scene_plan, scene_tables
+
+    cfg, splits = plan_task(parse_config(read_task_config(default_registry().get(task))))
+    index = int(splits["test"][0][1:])
+    plan = scene_plan(cfg, index)
+    sid = f"s{index:04d}"
+    t0 = time.perf_counter()
+    rec = cfg.source.record(cfg.scene, plan.sim_seed, sid)
+    t1 = time.perf_counter()
+    rec = rec.on_grid()
+    t2 = time.perf_counter()
+    cols = scene_tables(rec, cfg, sid, plan.sim_seed, plan=plan)
+    t3 = time.perf_counter()
+    cols = {k: on_grid(k, cols[k]) for k in ("agents", "tracks", "cameras")}
+    t4 = time.perf_counter()
+    for kind, c in cols.items():
+        parquet_bytes(table_from_columns(kind, c))
+    t5 = time.perf_counter()
+    rounding = (t2 - t1) + (t4 - t3)
+    return {"task": task, "generate_s": t5 - t0, "rounding_s": rounding, "share": rounding / (t5 - t0)}
+
+
 def main() -> None:
     g = bench_generation()
     print(f"generation  {g['scenes']} mini scenes, {g['frames']} frames: scenario build {g['build_s']:.2f} s, "
@@ -227,6 +258,9 @@ def main() -> None:
     print(f"highway v2  {h['scenes']} synth-highway-ego-v2-mini scenes (5 lanes, trucks, ego inputs): bare highway-env "
           f"stepping {h['bare_s']:.2f} s, generation "
           f"{h['generate_s']:.2f} s, ratio = {h['ratio']:.2f}  (target >= 0.8)")
+    f = bench_float_grid()
+    print(f"float grid  one {f['task']} scene: generation {f['generate_s']:.2f} s, of which rounding to the float "
+          f"grid {1000 * f['rounding_s']:.1f} ms = {100 * f['share']:.2f}%  (target <= 5%)")
     r = bench_ray()
     print(f"ray         {r['scenes']} mini scenes: 1 worker {r['one_s']:.1f} s, 2 workers {r['two_s']:.1f} s, "
           f"speedup = {r['speedup']:.2f}x  (target >= 1.6)")

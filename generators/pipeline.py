@@ -526,10 +526,10 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], work: Path, workers: int, b
     """The scenes as Ray tasks: on the cluster ``address`` names, else on a loopback-only local Ray
     with ``workers`` CPUs (:func:`~oostraj_bench.infra.ray_session.ray_session`). Each task
     returns its scene's files and the driver writes them, so the workers need no shared disk."""
-    from oostraj_bench.infra.ray_session import ray_session, task_error_cause
+    from oostraj_bench.infra.ray_session import RAY_RETRIES, ray_session, task_error_cause
 
     with ray_session(workers, address) as ray:
-        task = ray.remote(num_cpus=1, max_retries=0)(scene_files)
+        task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(scene_files)   # a scene is seeded: a retry gives its bytes
         pending = [task.remote(cfg, i) for i in todo]
         try:
             while pending:

@@ -123,10 +123,10 @@ def _run_ray(ray, jobs: list[PlanJob], task: Any, settings: FitSettings, done: C
     """Each job a Ray task (1 CPU) on ``task``'s data, put into the object store once, so the
     workers need the package installed but no copy of the data."""
     from oostraj_bench.infra.processes import stop_ray
-    from oostraj_bench.infra.ray_session import task_error_cause
+    from oostraj_bench.infra.ray_session import RAY_RETRIES, task_error_cause
 
     ref = ray.put(task)
-    remote = ray.remote(num_cpus=1, max_retries=0)(fit_job)
+    remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(fit_job)   # a fit is seeded: a retry writes the same record
     by_ref = {remote.remote(ref, j, settings): j for j in jobs}
     pending = list(by_ref)
     try:

@@ -21,6 +21,11 @@ from oostraj_bench.infra.processes import reclaim_sigterm
 RAY_ADDRESS_ENV = "RAY_ADDRESS"
 
 
+#: How often Ray runs a task again whose worker died (killed, out of memory, a lost node): every
+#: task of this package (a scene, a fit) is seeded, so a retry gives the same bytes and records.
+RAY_RETRIES = 3
+
+
 def ray_address(explicit: str | None = None) -> str | None:
     """The cluster to join: ``explicit`` (``--ray-address``), else ``$RAY_ADDRESS``, else None (a
     local Ray is started). An empty string counts as none; ``auto`` and ``HOST:PORT`` and

@@ -102,7 +102,10 @@ def _torch_storage_from_bytes(b: bytes) -> Any:
     """The storage of a tensor pickled with plain pickle, read with torch's weights-only loader."""
     import torch
 
-    return torch.load(io.BytesIO(b), weights_only=True)
+    try:
+        return torch.load(io.BytesIO(b), weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch's loader raises RuntimeError, AssertionError, ... on bad bytes
+        raise DataError(f"a tensor's storage is not readable ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
 
 
 class RestrictedUnpickler(pickle.Unpickler):
@@ -144,5 +147,8 @@ def load_restricted(path: str | Path) -> Any:
         raise DataError(f"{p}: {exc}") from None
     except FileNotFoundError:
         raise DataError(f"{p}: file not found") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError, IndexError) as exc:
-        raise DataError(f"{p}: not a readable pickle ({type(exc).__name__}: {exc})") from None
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError, IndexError,
+            KeyError, OverflowError, RecursionError, UnicodeDecodeError) as exc:
+        raise DataError(f"{p}: not a readable pickle ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    except MemoryError:   # a corrupted length field asks for more memory than there is
+        raise DataError(f"{p}: not a readable pickle (a length in it is larger than memory: corrupted)") from None

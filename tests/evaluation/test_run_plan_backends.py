@@ -217,3 +217,50 @@ def test_bad_keep_settings_are_refused(tiny_dataset: Path, tmp_path: Path, kw: d
         run_plan(parse_plan(copy.deepcopy(PLAN)), tmp_path / "res", {"tiny-test": str(tiny_dataset)},
                  progress=False, log=lambda *_: None, **kw)
     assert not (tmp_path / "res").exists()
+
+
+def _ray_fit_workers() -> list[int]:
+    """Pids of Ray workers running a fit now (Ray titles them ``ray::fit_job``)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if (d / "cmdline").read_bytes().startswith(b"ray::fit_job"):
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+    return pids
+
+
+def test_a_ray_worker_killed_mid_fit_changes_no_record(tiny_dataset: Path, tmp_path: Path, here_records,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 22: a Ray worker killed during ``run-plan --backend ray``: the plan finishes (Ray runs
+    the fit again; fits are seeded) and the records equal an undisturbed run's."""
+    import signal
+    import threading
+    import time
+
+    pytest.importorskip("ray")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    killed: list[int] = []
+    stop = threading.Event()
+
+    def kill_one() -> None:
+        while not stop.is_set() and not killed:
+            pids = _ray_fit_workers()
+            if pids:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_one, daemon=True)
+    killer.start()
+    try:
+        n = run_plan(parse_plan(copy.deepcopy(PLAN)), tmp_path / "res", {"tiny-test": str(tiny_dataset)},
+                     progress=False, n_boot=20, log=lambda *_: None, workers=2, backend="ray")
+    finally:
+        stop.set()
+        killer.join(10)
+    assert killed, "no Ray worker was seen fitting"
+    assert n == 4
+    assert _normalised(tmp_path / "res") == here_records

@@ -517,3 +517,23 @@ def test_a_closed_pipe_is_not_a_traceback(tmp_path: Path) -> None:
                           shell=True, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
                           executable="/bin/bash", timeout=300)
     assert proc.stdout.startswith("#") and "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_a_record_the_disk_refuses_is_one_line(tiny_dataset: Path, tmp_path: Path) -> None:
+    """Issue 22: a result record the disk refuses (a file-size limit standing in for a full disk)
+    is one line, exit 2, and no partial record."""
+    import resource
+    import subprocess
+    import sys
+
+    def cap() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2048, 2048))
+
+    res = tmp_path / "res"
+    proc = subprocess.run([sys.executable, "-m", "oostraj_bench.cli", "evaluate", "--task", "tiny-test", "--data",
+                           str(tiny_dataset), "--model", "baselines.constant:MeanBox", "--results", str(res),
+                           "--n-boot", "20", "--no-progress"], preexec_fn=cap, capture_output=True, text=True,
+                          timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "not written: File too large" in proc.stderr
+    assert not res.exists() or not list(res.iterdir()), list(res.iterdir())

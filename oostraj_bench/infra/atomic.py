@@ -20,7 +20,9 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from oostraj_bench.infra.errors import ConfigError
+import errno
+
+from oostraj_bench.infra.errors import ConfigError, StorageError
 
 # The part of a temporary's name after ``.{target}.`` and before ``.tmp``/``.old``: the owner's
 # pid, a dot and tempfile's random letters (which never contain a dot).
@@ -122,6 +124,19 @@ def sweep_stale(target: str | Path) -> list[Path]:
     return stale
 
 
+#: The errors of a disk that refuses a write: full, over a quota or a file-size limit, read-only.
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS})
+
+
+def storage_error(exc: BaseException, target: Path) -> StorageError | None:
+    """The one-line :class:`StorageError` for a write to ``target`` that the disk refused, None for
+    any other exception."""
+    if isinstance(exc, OSError) and exc.errno in DISK_ERRNOS:
+        return StorageError(f"{target}: not written: {exc.strerror or errno.errorcode.get(exc.errno)} "
+                            f"(nothing was written in its place; what was there is kept)")
+    return None
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temporary sibling + fsync + rename).
 
@@ -138,9 +153,12 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        full = storage_error(exc, p)
+        if full is not None:
+            raise full from None
         raise
 
 
@@ -230,9 +248,12 @@ def atomic_directory(path: str | Path, overwrite: bool = False,
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         if old is not None:
             _restore_old(old, target)
             shutil.rmtree(old, ignore_errors=True)
+        full = storage_error(exc, target)
+        if full is not None:
+            raise full from None
         raise

@@ -34,3 +34,8 @@ class GenerationError(OostrajError):
 
 class ScoringError(OostrajError):
     """A prediction could not be scored over every window (a non-finite metric)."""
+
+
+class StorageError(OostrajError):
+    """The disk refused a write (full, over a quota or a file-size limit, read-only): nothing was
+    written in the target's place."""

@@ -155,3 +155,31 @@ def test_overwrite_replaces_only_a_dataset(tmp_path: Path) -> None:
     empty.mkdir()
     write_dataset(empty, ds)
     assert read_dataset(empty).meta.content_hash == ds.meta.content_hash
+
+
+def test_a_full_disk_is_one_line_and_keeps_the_old_dataset(tmp_path: Path) -> None:
+    """Issue 22: a write the disk refuses (here a file-size limit, ``ulimit -f``: the same EFBIG/
+    ENOSPC path as a full disk) is one line, leaves nothing half-written, and the old dataset at
+    the target stays intact."""
+    import resource
+    import subprocess
+    import sys
+
+    src = synthetic_dataset(tmp_path / "src")
+    old = synthetic_dataset(tmp_path / "old", noise_m=1.0)
+    before = read_dataset(old).meta.content_hash
+    script = ("import sys\nfrom oostraj_bench.data.storage import read_dataset, write_dataset\n"
+              "from oostraj_bench.infra.errors import OostrajError\n"
+              "try:\n    write_dataset(sys.argv[2], read_dataset(sys.argv[1]), overwrite=True)\n"
+              "except OostrajError as e:\n    print(e, file=sys.stderr); sys.exit(2)\n")
+    limit = 16 * 1024   # bytes: less than the tracks table
+
+    def cap() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    proc = subprocess.run([sys.executable, "-c", script, str(src), str(old)], preexec_fn=cap,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "not written" in proc.stderr and "Traceback" not in proc.stderr
+    assert read_dataset(old).meta.content_hash == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old", "src"], "a temporary was left"

@@ -74,6 +74,9 @@ def try_claim(record_path: Path) -> Owner | None:
     for _ in range(3):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileNotFoundError:   # another run-plan removed the emptied claims directory just now
+            path.parent.mkdir(parents=True, exist_ok=True)
+            continue
         except FileExistsError:
             owner = read_owner(path)
             if owner == me:
@@ -97,3 +100,5 @@ def release(record_path: Path) -> None:
     if read_owner(path) == Owner(socket.gethostname(), os.getpid()):
         with contextlib.suppress(FileNotFoundError):
             path.unlink()
+        with contextlib.suppress(OSError):   # the claims directory goes with its last claim
+            path.parent.rmdir()

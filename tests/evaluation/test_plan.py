@@ -251,7 +251,8 @@ def test_each_model_and_seed_is_evaluated_once_and_a_rerun_does_nothing(data: Pa
     calls.clear()
     lines.clear()
     assert _run(PLAN, res, data, log=lines.append) == 0
-    assert calls == [] and lines == [] and sorted(p.name for p in res.iterdir()) == files
+    assert calls == [] and lines == [f"{TASK}: 3 of 3 entries already have records"]
+    assert sorted(p.name for p in res.iterdir()) == files   # no claim left behind either
 
 
 def test_a_stopped_run_resumes_with_what_is_missing(data: Path, tmp_path: Path, calls) -> None:

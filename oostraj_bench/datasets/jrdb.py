@@ -143,10 +143,13 @@ def read_sequence(root: Path, seq: str, hz: float) -> tuple[SceneData, int]:
                 raise DataError(f"{w}.box: expected a positive width and height, got {b!r}")
             if bb[2] > STITCHED_SIZE[0]:
                 raise DataError(f"{w}.box: {bb[2]:g} px wide, wider than the {STITCHED_SIZE[0]}-px panorama")
-            occ_name = (o.get("attributes") or {}).get("occlusion")
+            attributes = o.get("attributes") or {}
+            if not isinstance(attributes, dict):
+                raise DataError(f"{w}.attributes: expected an object, got {attributes!r}")
+            occ_name = attributes.get("occlusion")
             if occ_name is None:
                 occ = np.nan
-            elif occ_name in OCCLUSION:
+            elif isinstance(occ_name, str) and occ_name in OCCLUSION:
                 occ = OCCLUSION[occ_name]
             else:
                 raise DataError(f"{w}.attributes.occlusion: unknown value {occ_name!r} (expected one of {', '.join(OCCLUSION)})")

@@ -274,7 +274,9 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         log(f"{job.task} {job.name} seed {job.seed}: SUM {met['sum'].mean:.2f} MSE-D {met['mse_d'].mean:.2f} "
             f"MSE-P {met['mse_p'].mean:.2f} (fit {rec.timing.get('fit_wall_s', 0):.0f} s) -> {path}")
 
-    with contextlib.ExitStack() as stack:
+    from oostraj_bench.infra.processes import sigterm_unwinds
+
+    with sigterm_unwinds(), contextlib.ExitStack() as stack:   # SIGTERM unwinds: claims released
         ray = None   # the Ray session, opened with the first task that has fits to run
         stack.callback(bar.close)
         for task_id in selected:   # one task's data in memory at a time

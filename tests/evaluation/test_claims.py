@@ -73,3 +73,15 @@ def test_a_killed_run_plan_resumes_without_duplicates(tmp_path: Path, tiny_datas
     assert again.returncode == 0, err
     assert "2 evaluations run" in out and "skipped" not in out, out
     assert len(_records(results)) == 2
+
+
+def test_a_stopped_run_plan_releases_its_claims(tmp_path: Path, tiny_dataset: Path) -> None:
+    """SIGTERM (what ``kill`` and a scheduler send) unwinds run-plan: no claim is left behind."""
+    plan, results = _plan(tmp_path, 30.0), tmp_path / "res"
+    proc = _run_plan(plan, results, tiny_dataset)
+    _wait_for_claims(results, 2, proc)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert not list(results.glob(f"{CLAIMS_DIR}/*.claim")) and not list(results.glob("*.json"))
+

@@ -69,8 +69,10 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
                     raise ConfigError(f"Ray cluster {address!r} (--ray-address or ${RAY_ADDRESS_ENV}): cannot "
                                       f"join it: {' '.join(str(exc).split())[:200]}") from None
             else:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False,
-                         _node_ip_address="127.0.0.1")
+                # address="local": a new Ray of our own even where a cluster already runs on this
+                # machine (ray.init would join it otherwise, and refuse num_cpus)
+                ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False, _node_ip_address="127.0.0.1")
         finally:
             if env_addr is not None:
                 os.environ[RAY_ADDRESS_ENV] = env_addr

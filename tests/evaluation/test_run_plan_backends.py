@@ -198,7 +198,8 @@ def test_kept_checkpoints_score_exactly_their_records(tiny_dataset: Path, tmp_pa
     lines: list[str] = []
     assert run_plan(plan, res, data, progress=False, n_boot=20, log=lines.append, checkpoints=cks,
                     keep={"OOSTraj"}) == 1
-    assert len(lines) == 1 and "OOSTraj seed 0" in lines[0]
+    assert lines[0] == "tiny-test: 3 of 4 entries already have records"
+    assert len(lines) == 2 and "OOSTraj seed 0" in lines[1]
     ck = checkpoint_dir(cks, "tiny-test", "OOSTraj")
     assert (ck / "checkpoint.json").is_file() and not checkpoint_dir(cks, "tiny-test", "Floor").exists()
     assert _normalised(res) == here_records                # the refit is the same model: the same record

@@ -271,11 +271,12 @@ def test_a_window_spec_no_scene_can_satisfy_is_refused_at_generation(tmp_path: P
     config["windows"].update(leak_free=True, t_obs=40, t_pred=20)   # 60 frames of window, 50 of scene
     out = tmp_path / "impossible"
     out.mkdir()
-    (out / "kept").write_text("an earlier dataset")
+    (out / "dataset.json").write_text("{}")   # an earlier dataset (what --overwrite may replace)
     with pytest.raises(DataError, match=r"^task 'tiny-impossible': .*no leak-free test window") as exc:
         generate(config, out, progress=False, overwrite=True)
     assert "\n" not in str(exc.value)
-    assert [p.name for p in out.iterdir()] == ["kept"], "what was at --out is left as it was"
+    assert [p.name for p in out.iterdir()] == ["dataset.json"], "what was at --out is left as it was"
+    assert (out / "dataset.json").read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == ["impossible"], \
         "no work directory, no temporary"
 

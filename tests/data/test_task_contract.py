@@ -92,6 +92,15 @@ NO_AVX2 = {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
 GRIDDED = [t for t in MINIS if parse_config(read_task_config(REGISTRY.get(t))).task.float_grid]
 
 
+def _has_avx512() -> bool:
+    """Whether numpy dispatches to AVX-512 kernels on this CPU."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:
+        from numpy.core._multiarray_umath import __cpu_features__
+    return bool(__cpu_features__.get("AVX512F"))
+
+
 def _start(env: dict[str, str], args: list[str]) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(DIGESTS), *args], env={**os.environ, **env}, cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -107,8 +116,9 @@ def _digests(proc: subprocess.Popen) -> dict[str, str]:
 def dispatch_runs() -> dict[str, subprocess.Popen]:
     """The first test scene of every mini in fresh interpreters under each dispatch setting,
     started at once (they run beside this process's own runs; read with :func:`_digests`)."""
-    procs = {"no AVX-512": _start(NO_AVX512, MINIS), "no AVX2, no AVX-512": _start(NO_AVX2, MINIS),
-             "ulp jitter": _start({}, ["--ulp-jitter", *GRIDDED])}
+    procs = {"no AVX2, no AVX-512": _start(NO_AVX2, MINIS), "ulp jitter": _start({}, ["--ulp-jitter", *GRIDDED])}
+    if _has_avx512():   # elsewhere it is the dispatch as is, which this process runs
+        procs["no AVX-512"] = _start(NO_AVX512, MINIS)
     yield procs
     for p in procs.values():
         p.kill()

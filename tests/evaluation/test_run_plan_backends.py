@@ -64,16 +64,6 @@ def test_worker_processes_write_the_same_records(tiny_dataset: Path, tmp_path: P
     assert _normalised(tmp_path / "res") == here_records
 
 
-def test_a_local_ray_writes_the_same_records(tiny_dataset: Path, tmp_path: Path, here_records,
-                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("ray")
-    monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    n = run_plan(parse_plan(copy.deepcopy(PLAN)), tmp_path / "res", {"tiny-test": str(tiny_dataset)},
-                 progress=False, n_boot=20, log=lambda *_: None, workers=2, backend="ray")
-    assert n == 4
-    assert _normalised(tmp_path / "res") == here_records
-
-
 def test_torch_threads_are_pinned_within_and_restored_after() -> None:
     import torch
 
@@ -233,10 +223,11 @@ def _ray_fit_workers() -> list[int]:
     return pids
 
 
-def test_a_ray_worker_killed_mid_fit_changes_no_record(tiny_dataset: Path, tmp_path: Path, here_records,
-                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    """Issue 22: a Ray worker killed during ``run-plan --backend ray``: the plan finishes (Ray runs
-    the fit again; fits are seeded) and the records equal an undisturbed run's."""
+def test_a_local_ray_writes_the_same_records_even_when_a_worker_is_killed(
+        tiny_dataset: Path, tmp_path: Path, here_records, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A local Ray writes the records the fits in this process wrote; and (issue 22) a Ray worker
+    killed mid-fit changes none of them: the plan finishes (Ray runs the fit again; fits are
+    seeded)."""
     import signal
     import threading
     import time

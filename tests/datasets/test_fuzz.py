@@ -91,6 +91,16 @@ def json_mutation(draw, doc: Any) -> Any:
     return _replace(doc, path, draw(JSON_VALUES))
 
 
+def _mutate_bytes(path: Path, data: st.DataObject) -> None:
+    """Rewrite ``path`` with one drawn :func:`byte_mutation` of its bytes."""
+    path.write_bytes(data.draw(byte_mutation(path.stat().st_size))(path.read_bytes()))
+
+
+def _mutate_json(path: Path, data: st.DataObject) -> None:
+    """Rewrite the JSON file ``path`` with one drawn :func:`json_mutation` of its document."""
+    path.write_text(json.dumps(data.draw(json_mutation(json.loads(path.read_text())))))
+
+
 def _expect_clean(run: Callable[[Path], Any], work: Path) -> None:
     """``run(out)`` either writes a readable dataset at ``out`` or raises one line; nothing else is left."""
     out = work / "ds"
@@ -140,11 +150,11 @@ def test_vifi_import_survives_mutated_files(vifi_root: Path, data: st.DataObject
         csv = next((seq / "IMU").glob("*.csv"))
         target = data.draw(st.sampled_from(["export-json", "export-bytes", "imu-bytes", "imu-line"]))
         if target == "export-json":
-            export.write_text(json.dumps(data.draw(json_mutation(json.loads(export.read_text())))))
+            _mutate_json(export, data)
         elif target == "export-bytes":
-            export.write_bytes(data.draw(byte_mutation(export.stat().st_size))(export.read_bytes()))
+            _mutate_bytes(export, data)
         elif target == "imu-bytes":
-            csv.write_bytes(data.draw(byte_mutation(csv.stat().st_size))(csv.read_bytes()))
+            _mutate_bytes(csv, data)
         else:
             lines = csv.read_text().splitlines()
             k = data.draw(st.integers(0, len(lines) - 1))
@@ -160,10 +170,7 @@ def test_jrdb_import_survives_mutated_files(jrdb_root: Path, data: st.DataObject
     with tmp:
         files = sorted((root / "labels").rglob("*.json"))
         f = data.draw(st.sampled_from(files))
-        if data.draw(st.booleans()):
-            f.write_text(json.dumps(data.draw(json_mutation(json.loads(f.read_text())))))
-        else:
-            f.write_bytes(data.draw(byte_mutation(f.stat().st_size))(f.read_bytes()))
+        (_mutate_json if data.draw(st.booleans()) else _mutate_bytes)(f, data)
         _expect_clean(lambda out: import_jrdb(root, out, import_config("jrdb"), progress=False), Path(tmp.name))
 
 
@@ -172,7 +179,7 @@ def test_jrdb_import_survives_mutated_files(jrdb_root: Path, data: st.DataObject
 def test_pickle_import_survives_mutated_bytes(pkl_file: Path, data: st.DataObject) -> None:
     tmp, path = _copy(pkl_file)
     with tmp:
-        path.write_bytes(data.draw(byte_mutation(path.stat().st_size))(path.read_bytes()))
+        _mutate_bytes(path, data)
         cfg = import_config("vifi")
         cfg["windows"] = {**cfg["windows"], "t_obs": 20, "t_pred": 20}
         _expect_clean(lambda out: import_oostraj_pkl(path, out, cfg, kind="vifi", progress=False), Path(tmp.name))
@@ -193,7 +200,7 @@ def predictions(tiny_task, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_predictions_reader_survives_mutated_bytes(tiny_task, predictions: Path, data: st.DataObject) -> None:
     tmp, path = _copy(predictions)
     with tmp:
-        path.write_bytes(data.draw(byte_mutation(path.stat().st_size))(path.read_bytes()))
+        _mutate_bytes(path, data)
         try:
             read_predictions(path, tiny_task.test.inputs, tiny_task.dataset.meta.content_hash)
         except OostrajError as exc:

@@ -1,7 +1,7 @@
 """``KalmanHomography``: the oracle's smoother as a real baseline, with no truth at prediction.
 
 The same constant-velocity Kalman filter + RTS smoother as the oracle reference
-(:func:`oostraj_bench.evaluation.oracle.rts_smooth`), but everything it needs is estimated: the GPS
+(:func:`oostraj_bench.evaluation.reference.rts_smooth`), but everything it needs is estimated: the GPS
 variance from the training split's sensor-minus-truth residuals, the fix interval from how often
 the nearest-sample sensor track changes, the process noise from the training truth tracks; the
 camera is the per-window pinhole fit to the context pairs of
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from oostraj_bench.evaluation.oracle import process_noise, smooth_by_type
+from oostraj_bench.evaluation.reference import process_noise, smooth_by_type
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.data.samples import Inputs, WindowSet
 

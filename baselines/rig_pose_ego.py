@@ -38,12 +38,13 @@ import numpy as np
 
 from oostraj_bench.data.samples import Inputs, WindowSet
 from oostraj_bench.evaluation import metrics as M
-from oostraj_bench.evaluation.oracle import ANY_TYPE, CANDIDATES, Motion, smooth_tracks
+from oostraj_bench.evaluation.reference import ANY_TYPE, CANDIDATES, Motion, smooth_tracks
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 
 from oostraj_bench.baselines.ego_pinhole import EgoPinhole, EgoRig, check_ego_inputs, ego_cameras, ego_world_poses, track_boxes
 from oostraj_bench.baselines.geometric import polynomial_smooth
 from oostraj_bench.baselines.image_geometry import linear_velocity
+from oostraj_bench.baselines.rig_geometry import decompose_cameras
 
 #: The plan's timings compared in the fit (:meth:`EgoPinhole.camera_path`).
 TIMINGS = ("plan", "hold")
@@ -72,7 +73,7 @@ def _key(m: Motion) -> str:
 
 def mount_from_cameras(cams: dict[str, np.ndarray], poses: np.ndarray) -> EgoRig:
     """The camera's mount on the ego: medians over frames of cameras ``cams``
-    (:func:`~baselines.rig_pose.decompose_cameras` of (C,) cameras) seen from the ego's estimated
+    (:func:`~oostraj_bench.baselines.rig_geometry.decompose_cameras` of (C,) cameras) seen from the ego's estimated
     poses ``poses`` (C, 3) ``(x, y, heading)`` on the same frames: the forward offset of the
     camera's centre along the heading (m), its height (m), its pitch (rad), its yaw from the
     heading (rad, wrapped) and its horizontal focal length (px)."""
@@ -144,8 +145,6 @@ def fit_moving(train: WindowSet, K: np.ndarray, gps: GpsNoiseConfig, q: dict[str
     check_ego_inputs(inp, "RigPose")
     P = np.asarray(train.truth.camera_P, np.float64)
     T = inp.target_sensor.shape[1]
-    from oostraj_bench.baselines.rig_pose import decompose_cameras
-
     cams = decompose_cameras(P[:, :T].reshape(-1, 3, 4))
     poses, _ = ego_world_poses(inp.ego_sensor, inp.ego_odometry, inp.dt)
     moving = MovingRig(mount_from_cameras(cams, poses.reshape(-1, 3)), K, "plan", {})

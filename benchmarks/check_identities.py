@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--update", action="store_true", help="write the generated identities into the manifest")
     args = ap.parse_args(argv)
 
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
     from oostraj_bench.generators.pipeline import first_test_scene_digest, metadata_digest
 
     reg = default_registry()

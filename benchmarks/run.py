@@ -33,7 +33,8 @@ def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
     from oostraj_bench.generators.sumo_grid import build_scenario, record, step_bare
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     cfg = parse_config(read_task_config(default_registry().get("synth-urban-static-mini")))
     n_scenes = n_scenes or cfg.task.n_scenes
@@ -142,7 +143,8 @@ def bench_highway(n_scenes: int = 2, task: str = "synth-highway-ego-mini") -> di
     from oostraj_bench.generators.pipeline import parse_config, scene_seed, scene_tables
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     cfg = parse_config(read_task_config(default_registry().get(task)))
     bare = gen = 0.0
@@ -162,7 +164,8 @@ def bench_highway(n_scenes: int = 2, task: str = "synth-highway-ego-mini") -> di
 
 
 def _mini_config(n_scenes: int) -> dict:
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     config = read_task_config(default_registry().get("synth-urban-static-mini"))
     config["task"]["n_scenes"] = n_scenes
@@ -215,7 +218,8 @@ def bench_float_grid(task: str = "synth-urban-ego-v2-mini") -> dict[str, float]:
     from oostraj_bench.data.float_grid import on_grid
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
     from oostraj_bench.generators.pipeline import parse_config, plan_task, scene_plan, scene_tables
 
     cfg, splits = plan_task(parse_config(read_task_config(default_registry().get(task))))

@@ -62,7 +62,8 @@ def main() -> None:
         data = args.data
         if data is None:
             from oostraj_bench.generators.pipeline import generate
-            from oostraj_bench.data.tasks import default_registry, read_task_config
+            from oostraj_bench.data.tasks import read_task_config
+            from oostraj_bench.evaluation.catalogue import default_registry
 
             data = Path(tmp) / "mini"
             generate(read_task_config(default_registry().get("synth-urban-static-mini")), data, workers=1,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oostraj_bench.board.leaderboard import Row, group_rows
+from oostraj_bench.board.rows import Row, group_rows
 from oostraj_bench.evaluation.results import read_records
 from oostraj_bench.infra.atomic import save_figure_atomic
 

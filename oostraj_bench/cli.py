@@ -15,7 +15,7 @@ from oostraj_bench.infra.errors import ConfigError, OostrajError
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
-    from oostraj_bench.data.tasks import default_registry
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     reg = default_registry()
     width = max(len(i) for i in reg.ids())
@@ -29,8 +29,8 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
 def _cmd_generate(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.config import load_config_file
     from oostraj_bench.infra.names import check_task_name
-    from oostraj_bench.data.tasks import (DEFAULT_PRODUCER, cache_path, check_official, default_registry, read_task_config,
-                                     resolve)
+    from oostraj_bench.data.tasks import cache_path, read_task_config, resolve
+    from oostraj_bench.evaluation.catalogue import SYNTHETIC_PRODUCER, check_official, default_registry
 
     if (args.task is None) == (args.config is None):
         raise ConfigError("generate: give either a TASK or --config FILE")
@@ -41,7 +41,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         name = task.get("name") if isinstance(task, dict) and isinstance(task.get("name"), str) else Path(args.config).stem
         check_task_name(name, f"{args.config}: task.name")
         check_official(name, config, args.config)
-        producer = DEFAULT_PRODUCER
+        producer = SYNTHETIC_PRODUCER
     else:
         spec = default_registry().get(args.task)
         if not spec.producer:
@@ -158,14 +158,15 @@ def _cmd_import(args: argparse.Namespace) -> int:
         if args.protocol:
             config.setdefault("protocol", {})["name"] = args.protocol
         from oostraj_bench.infra.names import check_task_name
-        from oostraj_bench.data.tasks import check_official
+        from oostraj_bench.evaluation.catalogue import check_official
 
         task = config.get("task")
         name = task.get("name") if isinstance(task, dict) else None
         check_task_name(name, f"{args.config}: task.name")
         check_official(name, config, args.config)
     else:
-        from oostraj_bench.data.tasks import default_registry, read_task_config
+        from oostraj_bench.data.tasks import read_task_config
+        from oostraj_bench.evaluation.catalogue import default_registry
 
         config = read_task_config(default_registry().get(imp.default_task(kind, args.protocol or "paper")))
     options = {"camera_pose": args.camera_pose, "kind": kind if "kind" in imp.options else None}
@@ -265,7 +266,8 @@ def _writable_output(out: str | None, option: str, directory: bool = False) -> N
 def _check_cache(task_id: str | None, data: str | None) -> None:
     """Before the work: where a registered synthetic task's data comes from the cache and is not
     there yet, ``$OOSTRAJ_HOME`` must be a writable directory to generate it into."""
-    from oostraj_bench.data.tasks import cache_path, default_registry, home, read_task_config
+    from oostraj_bench.data.tasks import cache_path, home, read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
     from oostraj_bench.infra.writable import ensure_writable_dir
 
     reg = default_registry()
@@ -276,14 +278,14 @@ def _check_cache(task_id: str | None, data: str | None) -> None:
         ensure_writable_dir(home(), "$OOSTRAJ_HOME")
 
 
-def _cmd_oracle(args: argparse.Namespace) -> int:
-    from oostraj_bench.evaluation.harness import evaluate_oracle, load_task
+def _cmd_reference(args: argparse.Namespace) -> int:
+    from oostraj_bench.evaluation.harness import evaluate_reference, load_task
     from oostraj_bench.evaluation.results import write_record
 
     _writable_results(args.results)
     _check_cache(args.task, args.data)
     task = load_task(args.task, data=args.data, progress=not args.no_progress)
-    rec = evaluate_oracle(task, seed=args.seed, n_boot=args.n_boot, bootstrap_seed=args.bootstrap_seed)
+    rec = evaluate_reference(task, seed=args.seed, n_boot=args.n_boot, bootstrap_seed=args.bootstrap_seed)
     print(_summary(rec, write_record(args.results, rec)))
     return 0
 
@@ -324,7 +326,7 @@ def _cmd_score(args: argparse.Namespace) -> int:
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.atomic import write_text_atomic
-    from oostraj_bench.board.leaderboard import render_markdown
+    from oostraj_bench.board.markdown import render_markdown
     from oostraj_bench.evaluation.results import read_records
 
     _writable_output(args.out, "--out")
@@ -599,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
                       ("oracle", "the former name of 'reference' (the same command)")):
         s = sub.add_parser(cmd, help=text)
         _scoring_args(s)
-        s.set_defaults(fn=_cmd_oracle)
+        s.set_defaults(fn=_cmd_reference)
 
     s = sub.add_parser("export-inputs", help="write a split's model inputs (no truth; train/val "
                            "with --with-truth) for a predictions-file submission")

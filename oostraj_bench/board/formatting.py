@@ -33,3 +33,12 @@ def fmt_interval(mean: float, lo: float, hi: float, sig: int = SIG_DIGITS) -> st
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{mean:.{d}f}"
     return f"{mean:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]"
+
+
+def md_escape(text: str) -> str:
+    """``text`` safe inside a Markdown table cell: HTML-escaped (no raw tags), ``|`` and
+    backticks escaped, line breaks removed."""
+    from html import escape
+
+    t = escape(str(text), quote=False).replace("|", "\\|").replace("`", "\\`")
+    return " ".join(t.split())

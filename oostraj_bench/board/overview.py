@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from oostraj_bench.board.formatting import fmt_sig
-from oostraj_bench.board.leaderboard import BELOW_FLOOR, Board, row_marks
+from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
+from oostraj_bench.board.rows import Board
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oostraj_bench.board.formatting import decimals_for
+from oostraj_bench.board.formatting import decimals_for, md_escape
 from oostraj_bench.evaluation.plan import Plan
 from oostraj_bench.evaluation.results import ResultRecord
 
@@ -72,8 +72,6 @@ def table_blocks(plan: Plan, records: list[ResultRecord]) -> list[TableBlock]:
 
 def render_tables(plan: Plan, records: list[ResultRecord]) -> list[str]:
     """Markdown lines: each table of the plan, one block per task, mean ± sd over seeds."""
-    from oostraj_bench.board.leaderboard import md_escape
-
     lines: list[str] = []
     for b in table_blocks(plan, records):
         lines += [f"### {b.title}", ""]

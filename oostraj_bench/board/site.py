@@ -15,10 +15,16 @@ from __future__ import annotations
 from html import escape
 from pathlib import Path
 
-from oostraj_bench.board.leaderboard import (
-    BELOW_FLOOR, BEST_ATTR, FIXED_CAMERA_NOTE, INTRO, Board, Row, as_plans, board_cells, table_headers,
-    deprecation, distribution_cells, examples_png, fixed_camera, group_rows, horizon_figure, ordered, plan_heading,
-    plan_is_deprecated, row_marks, short_label, strata_table, _label)
+from oostraj_bench.board.figures import examples_png, horizon_figure, short_label
+from oostraj_bench.board.markdown import INTRO
+from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
+from oostraj_bench.board.overview import overview
+from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
+from oostraj_bench.board.rows import (BEST_ATTR, Board, Row, board_cells, distribution_cells, group_rows, row_label,
+                                      strata_table, table_headers)
+from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
+                                           plan_heading, plan_is_deprecated)
+from oostraj_bench.board.task_info import summary as task_summary
 from oostraj_bench.evaluation.results import ResultRecord
 
 _CSS = """
@@ -97,7 +103,7 @@ def task_table(rows: list[Row], main: bool) -> str:
     for row, row_cells, syms, tips in zip(rows, board_cells(rows, main), marks.symbols, marks.tips):
         mark = (f" <span class='mark' title='{escape('; '.join(tips))}'>{escape(' '.join(syms))}</span>"
                 if syms else "")
-        cells = [f"<td class='name' data-v='{escape(row.label)}' title='{escape(_label(row))}'>"
+        cells = [f"<td class='name' data-v='{escape(row.label)}' title='{escape(row_label(row))}'>"
                  f"{escape(short_label(row.label, row.reference))}{_tag(row)}{mark}<code>{escape(row.model)}</code></td>",
                  f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
         cells += [f"<td{BEST_ATTR if best else ''} data-v='{_v(v)}'>{escape(text)}</td>" for v, text, best in row_cells]
@@ -110,8 +116,6 @@ def task_table(rows: list[Row], main: bool) -> str:
 
 def overview_html(boards: list[Board]) -> str:
     """The overview section: models x current tasks, test SUM (empty string without boards)."""
-    from oostraj_bench.board.overview import overview
-
     ov = overview(boards)
     if not ov.rows:
         return ""
@@ -142,12 +146,9 @@ def overview_html(boards: list[Board]) -> str:
 def task_section(board: Board, figures: str | Path | None) -> str:
     """One task's section: heading, data, main table, marks, the folded full metrics and strata,
     its figures."""
-    from oostraj_bench.data.tasks import default_registry
-
     rows = board.rows
     n_test = rows[0].records[0].n_windows.get("test", 0)
-    reg = default_registry()
-    summary = reg.get(board.task).summary if reg.has(board.task) else ""
+    summary = task_summary(board.task)
     parts = [f"<section class='task' id='{escape(board.stem)}'><h2>{escape(board.title)}</h2>"]
     if deprecation(board.task):
         parts.append(f"<p class='deprecated'><b>Deprecated</b>: {escape(deprecation(board.task))}</p>")
@@ -186,8 +187,6 @@ def task_section(board: Board, figures: str | Path | None) -> str:
 def plan_tables_html(plan, records: list[ResultRecord], anchor: str) -> str:
     """A plan's tables (:func:`oostraj_bench.board.plan_tables.table_blocks`) as a section of
     sortable HTML tables."""
-    from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
-
     out = [f"<section id='{escape(anchor)}'><h2>{escape(plan_heading(plan))}</h2>"
            "<p class='note'>Mean ± standard deviation over seeds.</p>"]
     for b in table_blocks(plan, records):

@@ -40,7 +40,8 @@ from oostraj_bench.evaluation.protocol import (Prediction, call_model, describe_
 from oostraj_bench.evaluation.results import ResultRecord, write_record
 from oostraj_bench.evaluation.scoring import score
 from oostraj_bench.data.storage import Dataset, read_dataset
-from oostraj_bench.data.tasks import Registry, cached_dataset, check_official, config_hash, default_registry
+from oostraj_bench.data.tasks import Registry, config_hash
+from oostraj_bench.evaluation.catalogue import cached_dataset, check_official, default_registry
 from oostraj_bench.data.samples import Inputs, WindowSet, take_windows
 from oostraj_bench.data.windows import build_windows
 
@@ -391,10 +392,10 @@ def score_predictions(task: TaskData, path: str | Path, name: str | None = None,
                    reference=False, protocol=unchecked_protocol("predictions-file"))
 
 
-def evaluate_oracle(task: TaskData, seed: int = 0, n_boot: int = 1000, bootstrap_seed: int | None = None) -> ResultRecord:
-    """The true-camera reference (:mod:`oostraj_bench.evaluation.oracle`) on ``task``: true camera, tuned
+def evaluate_reference(task: TaskData, seed: int = 0, n_boot: int = 1000, bootstrap_seed: int | None = None) -> ResultRecord:
+    """The true-camera reference (:mod:`oostraj_bench.evaluation.reference`) on ``task``: true camera, tuned
     smoother, motion model per agent type chosen on the training split (a reference, not a bound)."""
-    from oostraj_bench.evaluation.oracle import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, motions, process_noise,
+    from oostraj_bench.evaluation.reference import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, motions, process_noise,
                                                  reference_predict)
 
     if task.test.truth.camera_P is None or task.train.truth.camera_P is None:

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 from conftest import synthetic_dataset
-from oostraj_bench.baselines.rig_pose import RigPose, bias_aware_align, decompose_cameras, ground_feet, projections
+from oostraj_bench.baselines.rig_pose import RigPose
+from oostraj_bench.baselines.rig_geometry import bias_aware_align, decompose_cameras, ground_feet, projections
 from oostraj_bench.data.samples import WindowSpec, take_windows
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.windows import build_windows
 from oostraj_bench.evaluation import metrics as M
-from oostraj_bench.evaluation.oracle import predict_with_cameras
+from oostraj_bench.evaluation.reference import predict_with_cameras
 from oostraj_bench.evaluation.protocol import validate_prediction
 from oostraj_bench.evaluation.scoring import scored_future
 from oostraj_bench.geometry.camera import box_corners, box_feet, camera_from_pose, intrinsics, project_boxes

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from oostraj_bench.baselines.ego_pinhole import EgoPinhole, ego_world_poses, retime_plan
-from oostraj_bench.baselines.rig_pose import RigPose, decompose_cameras
+from oostraj_bench.baselines.rig_pose import RigPose
+from oostraj_bench.baselines.rig_geometry import decompose_cameras
 from oostraj_bench.baselines.rig_pose_ego import mount_from_cameras
 from oostraj_bench.data.samples import WindowSet, take_windows
 from oostraj_bench.evaluation import metrics as M

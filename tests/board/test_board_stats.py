@@ -13,7 +13,9 @@ from conftest import synthetic_dataset
 from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.evaluation.bootstrap import paired_cluster_bootstrap
 from oostraj_bench.evaluation.harness import load_task
-from oostraj_bench.board.leaderboard import BELOW_FLOOR, TIED, group_rows, render_markdown, row_marks
+from oostraj_bench.board.rows import group_rows
+from oostraj_bench.board.marks import BELOW_FLOOR, TIED, row_marks
+from oostraj_bench.board.markdown import render_markdown
 from oostraj_bench.board.site import render_html
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.evaluation.results import ResultRecord, read_records

@@ -70,7 +70,8 @@ def install_ulp_jitter(assign=setattr) -> None:
 def scene_digest(task: str) -> str:
     """The digest of the first test scene of registered ``task``
     (:func:`generators.pipeline.first_test_scene_digest`)."""
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
     from oostraj_bench.generators.pipeline import first_test_scene_digest
 
     return first_test_scene_digest(read_task_config(default_registry().get(task)))

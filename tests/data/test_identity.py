@@ -17,7 +17,8 @@ from oostraj_bench.cli import main
 from oostraj_bench.infra.errors import DataError, ModelError, ScoringError, TaskError
 from oostraj_bench.evaluation.harness import evaluate, load_task
 from oostraj_bench.data.identity import data_digest, dataset_identity
-from oostraj_bench.board.leaderboard import group_rows, render_markdown
+from oostraj_bench.board.rows import group_rows
+from oostraj_bench.board.markdown import render_markdown
 from oostraj_bench.migrate import migrate_dataset, migrate_records
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.evaluation.results import dumps_record, read_record, read_records, write_record
@@ -246,7 +247,8 @@ def test_names_from_data_files_must_be_slugs(tmp_path: Path, capsys, monkeypatch
 
 
 def test_an_edited_copy_of_a_registered_config_is_not_the_official_task(tmp_path: Path, capsys, monkeypatch) -> None:
-    from oostraj_bench.data.tasks import check_official, default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import check_official, default_registry
 
     monkeypatch.setenv("OOSTRAJ_HOME", str(tmp_path / "home"))
     official = read_task_config(default_registry().get("synth-urban-static-mini"))
@@ -316,7 +318,7 @@ def test_restricted_unpickler_refuses_allocation_bombs(tmp_path: Path) -> None:
 
 def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path, tiny_task) -> None:
     from oostraj_bench.board.site import render_html
-    from oostraj_bench.data.tasks import default_registry
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)
     recs = [_record(rec, task="synth-urban-static-v1"), _record(rec, task="synth-urban-static-v2")]
@@ -330,7 +332,7 @@ def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path,
 
 
 def test_a_fixed_camera_task_is_declared_on_the_board(tiny_task) -> None:
-    from oostraj_bench.board.leaderboard import FIXED_CAMERA_NOTE
+    from oostraj_bench.board.task_info import FIXED_CAMERA_NOTE
     from oostraj_bench.board.site import render_html
 
     rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)

@@ -39,7 +39,8 @@ from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.data.schema import OPTIONAL_CAMERAS, validate_table
 from oostraj_bench.data.storage import Dataset, parquet_bytes
-from oostraj_bench.data.tasks import default_registry, read_task_config
+from oostraj_bench.data.tasks import read_task_config
+from oostraj_bench.evaluation.catalogue import default_registry
 from oostraj_bench.data.samples import window_spec
 from oostraj_bench.data.windows import count_windows
 from scene_digests import install_ulp_jitter

@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 
 from oostraj_bench.data import tasks as tasks_mod
+from oostraj_bench.evaluation import catalogue
 from oostraj_bench.data.storage import read_dataset
-from oostraj_bench.data.tasks import (DEFAULT_PRODUCER, Registry, TaskSpec, cache_path, cached_dataset, check_official,
-                                      config_hash, default_registry, held_out_test_seed, read_task_config, resolve,
-                                      stored_config)
+from oostraj_bench.data.tasks import (Registry, TaskSpec, cache_path, config_hash, held_out_test_seed,
+                                      read_task_config, resolve, stored_config)
+from oostraj_bench.evaluation.catalogue import SYNTHETIC_PRODUCER, cached_dataset, check_official, default_registry
 from oostraj_bench.datasets.registry import IMPORTERS
 from oostraj_bench.infra.errors import ConfigError, DataError, TaskError
 
@@ -45,7 +46,7 @@ def _no_held_out_seed(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
 def test_the_default_registry_lists_every_builtin_sorted_and_has_them() -> None:
     ids = REGISTRY.ids()
     assert ids == sorted(ids) and len(ids) == len(set(ids))
-    assert set(ids) == {s.id for s in tasks_mod._BUILTIN}
+    assert set(ids) == {s.id for s in catalogue._BUILTIN}
     for tid in (MINI, "synth-urban-static-v1", "synth-highway-ego-v2", *REAL):
         assert tid in ids and REGISTRY.has(tid)
         assert REGISTRY.get(tid).id == tid
@@ -62,7 +63,7 @@ def test_every_task_has_a_summary_and_synthetic_and_real_tasks_are_told_apart() 
         if tid in REAL:
             assert spec.producer == "" and spec.importer in IMPORTERS, tid
         else:
-            assert spec.producer == DEFAULT_PRODUCER and spec.importer == "", tid
+            assert spec.producer == SYNTHETIC_PRODUCER and spec.importer == "", tid
     assert {REGISTRY.get(t).importer for t in REAL} == {"vifi", "jrdb"}
 
 
@@ -215,7 +216,7 @@ def test_resolve_loads_the_short_spelling_of_the_projects_own_packages() -> None
 
     assert resolve("generators.pipeline:generate") is pipeline.generate
     assert resolve("oostraj_bench.generators.pipeline:generate") is pipeline.generate
-    assert resolve(tasks_mod.NORMALIZER) is pipeline.normalize_config
+    assert resolve(catalogue.SYNTHETIC_NORMALIZER) is pipeline.normalize_config
     assert resolve("baselines.constant:MeanBox") is MeanBox
     assert resolve("os.path:join") is __import__("os").path.join
 

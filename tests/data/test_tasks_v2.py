@@ -12,8 +12,8 @@ from oostraj_bench.generators.pipeline import normalize_config, parse_config
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.samples import window_spec
-from oostraj_bench.data.tasks import (V1_DEPRECATED, cache_path, default_registry, held_out_test_seed,
-                                      read_task_config)
+from oostraj_bench.data.tasks import cache_path, held_out_test_seed, read_task_config
+from oostraj_bench.evaluation.catalogue import V1_DEPRECATED, default_registry
 
 V2 = ("synth-urban-static-v2", "synth-urban-masked-v2", "synth-urban-static-calib-v2")
 V1 = ("synth-urban-static-v1", "synth-urban-static-mini", "synth-urban-masked-v1", "synth-urban-masked-mini",

@@ -210,7 +210,7 @@ def test_vifi_unknown_sensor_tags_are_skipped_and_counted(tmp_path: Path, capsys
 
 def test_vifi_camera_pose_gives_a_static_camera_and_the_reference_runs(tmp_path: Path, capsys) -> None:
     from oostraj_bench.geometry.camera import project_points
-    from oostraj_bench.evaluation.harness import evaluate_oracle, load_task
+    from oostraj_bench.evaluation.harness import evaluate_reference, load_task
 
     cam = vifi_camera()
     root = tmp_path / "vifi"
@@ -240,7 +240,7 @@ def test_vifi_camera_pose_gives_a_static_camera_and_the_reference_runs(tmp_path:
     np.testing.assert_allclose(got, want, atol=0.05)
     # the true-camera reference runs, with the given parameters, and beats a floor by far
     task = load_task(None, tmp_path / "ds", progress=False)
-    rec = evaluate_oracle(task, n_boot=20)
+    rec = evaluate_reference(task, n_boot=20)
     assert "not tuned" in rec.config["parameters"] and rec.config["gps"]["sigma_white_m"] == 0.5
     assert rec.config["process_noise"] == {"pedestrian": 0.1}  # the default, not "tuned" on absent world truth
     ref_sum = rec.score.metrics["sum"].mean

@@ -11,7 +11,7 @@ import pytest
 from conftest import synthetic_dataset
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.geometry.camera import box_corners
-from oostraj_bench.evaluation.oracle import (
+from oostraj_bench.evaluation.reference import (
     ANY_TYPE,
     CANDIDATES,
     REFERENCE_NAME,
@@ -133,22 +133,22 @@ def _cat(a, b):
 
 
 def test_the_choice_is_made_from_train_only(synth) -> None:
-    from oostraj_bench.evaluation.harness import TaskData, evaluate_oracle
+    from oostraj_bench.evaluation.harness import TaskData, evaluate_reference
 
     ds, base = synth
     train = _hand_windows(base, "still", noise_m=0.5)
     test = _hand_windows(base, "walk", n=12, seed=5)
-    rec = evaluate_oracle(TaskData("synthetic-test", ds, train, train, test), n_boot=10)
+    rec = evaluate_reference(TaskData("synthetic-test", ds, train, train, test), n_boot=10)
     assert rec.reference and rec.name == REFERENCE_NAME and "not a bound" in rec.name
     assert rec.config["motion"]["pedestrian"]["model"] == "position"
     json.dumps(rec.config, allow_nan=False)   # the choice, its constants and the candidates' sums: JSON
     # Other test truth (standing still, as in training; then slowing down): the same choice and constants.
     for other in (_hand_windows(base, "still", n=12, seed=5, noise_m=0.5), _hand_windows(base, "slow", n=12, seed=6)):
-        again = evaluate_oracle(TaskData("synthetic-test", ds, train, train, replace(test, truth=other.truth)), n_boot=10)
+        again = evaluate_reference(TaskData("synthetic-test", ds, train, train, replace(test, truth=other.truth)), n_boot=10)
         assert again.config == rec.config
         assert again.score.metrics["sum"].mean != rec.score.metrics["sum"].mean
     # And the training truth does decide it.
-    moved = evaluate_oracle(TaskData("synthetic-test", ds, _hand_windows(base, "walk"), train, test), n_boot=10)
+    moved = evaluate_reference(TaskData("synthetic-test", ds, _hand_windows(base, "walk"), train, test), n_boot=10)
     assert moved.config["motion"]["pedestrian"]["model"] == "velocity"
     assert moved.score.metrics["sum"].mean < 0.2 * rec.score.metrics["sum"].mean
 

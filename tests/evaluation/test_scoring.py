@@ -45,18 +45,18 @@ def test_noise_levels() -> None:
 
 
 def test_oracle_is_near_exact_without_noise_and_beats_the_baselines(synth_path: Path, tiny_dataset: Path) -> None:
-    from oostraj_bench.evaluation.harness import evaluate, evaluate_oracle, load_task
-    from oostraj_bench.evaluation.oracle import oracle_predict
+    from oostraj_bench.evaluation.harness import evaluate, evaluate_reference, load_task
+    from oostraj_bench.evaluation.reference import reference_predict
     from oostraj_bench.evaluation import metrics as M
     from oostraj_bench.geometry.noise import GpsNoiseConfig
 
     w = build_windows(read_dataset(synth_path), "test", SPEC, seed=0)
-    pred = validate_prediction(oracle_predict(w.inputs, w.truth, GpsNoiseConfig(sigma_white_m=0.1, sigma_bias_m=0.0,
+    pred = validate_prediction(reference_predict(w.inputs, w.truth, GpsNoiseConfig(sigma_white_m=0.1, sigma_bias_m=0.0,
                                                                                  rate_hz=10.0), {"pedestrian": 0.01}), w.inputs, "o")
     assert M.ade(pred.denoised_box, w.truth.box_obs).max() < 3.0
     assert M.ade(pred.future_box, w.truth.box_future).max() < 3.0
     task = load_task("tiny-test", data=tiny_dataset, progress=False)
-    oracle = evaluate_oracle(task, n_boot=20)
+    oracle = evaluate_reference(task, n_boot=20)
     assert oracle.reference and oracle.name.startswith("True-camera reference")
     # The tiny task's single test scene has its targets a few metres from the pole, where GPS
     # error dominates; the oracle still beats a camera estimated per window.

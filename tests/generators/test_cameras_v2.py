@@ -134,7 +134,8 @@ def test_continuous_poles_stand_beside_the_streets() -> None:
 
 
 def test_v2_task_plans_keep_val_and_test_poles_from_training_poles() -> None:
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     reg = default_registry()
     v2 = [t for t in reg.ids() if "-v2" in t and t.startswith("synth-urban-") and not reg.get(t).fixed_camera
@@ -322,7 +323,8 @@ def test_a_fixed_camera_refuses_what_would_move_it(change, where) -> None:
 
 
 def test_the_fixed_camera_task_is_declared_and_is_the_only_one() -> None:
-    from oostraj_bench.data.tasks import default_registry, read_task_config
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
 
     reg = default_registry()
     for tid in reg.registration_order():

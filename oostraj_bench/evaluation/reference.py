@@ -28,9 +28,8 @@ from oostraj_bench.data.samples import Inputs, Truth, WindowSet
 
 #: The reference's name in records and on boards.
 REFERENCE_NAME = "True-camera reference (true camera + tuned smoother; a reference, not a bound)"
-#: Its ``model`` in records: a name (the function's module path before issue 14's layout), kept so
-#: that its published records and new ones share a board row.
-REFERENCE_MODEL = "oostraj_bench.oracle:reference_predict"
+#: Its ``model`` in records: the dotted path of :func:`reference_predict`.
+REFERENCE_MODEL = "oostraj_bench.evaluation.reference:reference_predict"
 
 #: Typical 3D box (length, width, height) m by agent type.
 TYPICAL_SIZE = {"pedestrian": (0.3, 0.5, 1.75), "vehicle": (4.5, 1.8, 1.5), "cyclist": (1.8, 0.6, 1.7)}
@@ -78,7 +77,7 @@ class Motion:
 #: Every candidate, simplest first (a tie goes to the simpler model).
 CANDIDATES = (Motion("position"), Motion("velocity")) + tuple(Motion("damped", t) for t in DAMPING_TAUS_S)
 
-#: Today's reference before issue 11, and the motion of :func:`oracle_predict` without a choice.
+#: The motion of :func:`reference_predict` where no motion is chosen.
 CONSTANT_VELOCITY = Motion("velocity")
 
 
@@ -237,7 +236,7 @@ def reference_predict(inputs: Inputs, truth: Truth, gps: GpsNoiseConfig, q: dict
     """The reference's prediction for windows with known cameras (``truth.camera_P`` not None).
 
     ``motion`` maps agent types (and :data:`ANY_TYPE`) to their :class:`Motion`
-    (:func:`choose_motion`); None: constant velocity for all, the reference before issue 11.
+    (:func:`choose_motion`); None: constant velocity for all.
     """
     if truth.camera_P is None:
         raise ValueError("the true-camera reference needs the true camera")
@@ -256,10 +255,6 @@ def predict_with_cameras(inputs: Inputs, P: np.ndarray, gps: GpsNoiseConfig, q: 
     factor = _factors(inputs.target_type, motion, inputs.horizon, inputs.dt)
     _, fut = _future_boxes(inputs, smooth, vel, factor, P[:, T:])
     return Prediction(denoised_box=den, future_box=fut, denoised_world=smooth)
-
-
-#: The name used before issue 11 (tests, notebooks): the same function.
-oracle_predict = reference_predict
 
 
 def _candidate_key(m: Motion) -> str:

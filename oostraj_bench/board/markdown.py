@@ -1,0 +1,132 @@
+"""The board as Markdown (``leaderboard/README.md``): a header, the overview, one section per task,
+the plans' tables, the deprecated tasks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from oostraj_bench.board.figures import examples_png, horizon_figure
+from oostraj_bench.board.formatting import md_escape
+from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
+from oostraj_bench.board.overview import overview
+from oostraj_bench.board.plan_tables import render_tables
+from oostraj_bench.board.rows import (Board, Row, board_cells, distribution_cells, group_rows, row_label,
+                                      strata_table, table_headers)
+from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
+                                           plan_heading, plan_is_deprecated)
+from oostraj_bench.evaluation.results import ResultRecord
+
+
+#: What the board's header says about its figures (Markdown and HTML alike).
+INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower is better except IoU. "
+         "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them "
+         "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps); ADE/FDE are "
+         "box-centre distances in pixels; minADE-6/minFDE-6 the best of at most 6 modes, the miss rate "
+         "the share of windows whose every mode ends over 64 px off. Brackets: 95% scene-level bootstrap "
+         "interval (one seed) or min..max over seeds (several); three significant digits. Floors (MeanBox, "
+         "ContextMean) ignore the target's sensor track; a submission that does not beat the better floor "
+         "is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of "
+         "the SUM difference), one whose per-window protocol was not checked with a footnote symbol. "
+         "Each task's full metrics (the SUM distribution: its median window, the worst 1%'s share; "
+         "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
+
+
+def _md_table(rows: list[Row], main: bool) -> list[str]:
+    marks = row_marks(rows)
+    headers = table_headers(rows, main)
+    lines = ["| Model | Seeds | " + " | ".join(headers) + " |", "|---|---|" + "---|" * len(headers)]
+    for row, row_cells, syms in zip(rows, board_cells(rows, main), marks.symbols):
+        cells = [f"**{text}**" if best else text for _, text, best in row_cells]
+        if not main:
+            cells[1:1] = [text for _, text in distribution_cells(row)]
+        mark = (" " + " ".join(syms)) if syms else ""
+        lines.append(f"| {md_escape(row_label(row))} <code>{md_escape(row.model)}</code>{mark} | {len(row.records)} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
+def _md_overview(boards: list[Board]) -> list[str]:
+    ov = overview(boards)
+    if not ov.rows:
+        return []
+    lines = ["## Overview", "", "Test SUM of every model on each current task (mean over seeds; the task's table has "
+             "the intervals). Bold: the task's best submission; ▼: does not beat the task's better floor; –: not "
+             "scored there. References first, then submissions by mean rank, floors last.", "",
+             "| Model | " + " | ".join(f"[{md_escape(t)}](#{a})" + (" (fixed camera)" if fixed_camera(i) else "")
+                                       for t, a, i in zip(ov.tasks, ov.anchors, ov.ids)) + " |",
+             "|---|" + "---|" * len(ov.tasks)]
+    for r in ov.rows:
+        name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*"}.get(r.kind, "")
+        cells = [(f"**{c.text}**" if c.best else c.text) + (f" {BELOW_FLOOR}" if c.below_floor else "") for c in r.cells]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
+    """One task's Markdown section: heading, notes, main table, marks, the folded full metrics
+    and strata, its figures (drawn into ``figures`` where given)."""
+    task, rows = board.title, board.rows
+    n_test = rows[0].records[0].n_windows.get("test", 0)
+    lines = [f"## {task}", ""]
+    if deprecation(board.task):
+        lines += [f"**Deprecated**: {md_escape(deprecation(board.task))}", ""]
+    if fixed_camera(board.task):
+        lines += [f"**{md_escape(FIXED_CAMERA_NOTE)}**", ""]
+    lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
+    lines += _md_table(rows, main=True) + [""]
+    marks = row_marks(rows)
+    if marks.notes:
+        lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
+    lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
+    head, body = strata_table(rows)
+    if head:
+        lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",
+                  "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
+        lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
+        lines += ["", "</details>", ""]
+    if figures is not None:
+        png = horizon_figure(task, rows, Path(figures) / f"{board.stem}-horizon.png")
+        lines += [f"![{task}: future error by horizon]({png.name})", ""]
+        ex = examples_png(task, rows, figures, stem=board.stem)
+        if ex is not None:
+            lines += [f"![{task}: example trajectories]({ex.name})", ""]
+    return lines
+
+
+def render_markdown(records: list[ResultRecord], problems: list[str] | None = None,
+                    figures: str | Path | None = None, plan=None) -> str:
+    """The board as Markdown: a header, the overview (models x current tasks), one section per
+    current task (main table, marks, the full metrics and the strata folded), the current plans'
+    tables (``plan``: one plan or several), then the deprecated tasks and their plans' tables,
+    then any skipped records.
+
+    With ``figures`` (a directory), each task's per-horizon error curves are drawn into
+    ``{figures}/{stem}-horizon.png`` and linked, relative to that directory, below its table.
+    """
+    boards = ordered(group_rows(records))
+    current = [b for b in boards if not deprecation(b.task)]
+    old = [b for b in boards if deprecation(b.task)]
+    plans = as_plans(plan)
+    lines = ["# oostraj-bench leaderboard", "", INTRO, ""]
+    lines += _md_overview(current)
+    for board in current:
+        lines += _md_task_section(board, figures)
+    lines += _md_plan_tables([p for p in plans if not plan_is_deprecated(p)], records)
+    if old:
+        lines += ["# Deprecated tasks", "", "Kept so that their records can be reproduced; not comparable "
+                  "with the current tasks.", ""]
+    for board in old:
+        lines += _md_task_section(board, figures)
+    lines += _md_plan_tables([p for p in plans if plan_is_deprecated(p)], records)
+    if problems:
+        lines += ["## Skipped records", ""] + [f"- {md_escape(p)}" for p in problems] + [""]
+    return "\n".join(lines)
+
+
+def _md_plan_tables(plans: list, records: list[ResultRecord]) -> list[str]:
+    lines: list[str] = []
+    for p in plans:
+        if p.tables:
+            lines += [f"## {plan_heading(p)}", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
+            lines += render_tables(p, records)
+    return lines

@@ -1,0 +1,100 @@
+"""The marks of a table's rows, from the records' per-scene SUM sums.
+
+A submission that does not beat the better floor, or whose difference from the submission above
+it is within the noise, is marked; both by a paired scene bootstrap of the SUM difference
+(:func:`~oostraj_bench.evaluation.bootstrap.paired_cluster_bootstrap`). A submission whose
+per-window protocol the harness did not check (a predictions file, a record older than the
+check) is marked too, with the reason in a footnote.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from oostraj_bench.board.rows import PROTOCOL_SYMBOLS, Row
+from oostraj_bench.evaluation.bootstrap import Estimate, paired_cluster_bootstrap
+
+
+#: The paired scene bootstrap behind the marks: resamples, seed, coverage.
+MARK_N_BOOT, MARK_SEED, MARK_LEVEL = 1000, 0, 0.95
+
+
+#: The marks of a row, after its model name.
+BELOW_FLOOR, TIED = "▼", "≈"
+
+
+def paired_difference(a: Row, b: Row) -> Estimate | None:
+    """mean SUM of ``a`` minus that of ``b`` with its paired scene-bootstrap interval, or None
+    where either row lacks per-scene sums or they are not on the same scenes and windows."""
+    sa, sb = a.scene_sums(), b.scene_sums()
+    if sa is None or sb is None or set(sa) != set(sb) or any(sa[k][1] != sb[k][1] for k in sa):
+        return None
+    keys = sorted(sa)
+    return paired_cluster_bootstrap(np.array([sa[k][0] for k in keys]), np.array([sa[k][1] for k in keys]),
+                                    np.array([sb[k][0] for k in keys]), np.array([sb[k][1] for k in keys]),
+                                    n_boot=MARK_N_BOOT, seed=MARK_SEED, level=MARK_LEVEL)
+
+
+@dataclass
+class Marks:
+    """The marks of one table: per row the symbols after its name (and a tooltip), and the
+    footnotes that explain the symbols used."""
+
+    symbols: list[list[str]]
+    tips: list[list[str]]
+    notes: list[str]
+
+
+def row_marks(rows: list[Row]) -> Marks:
+    """The marks of ``rows`` (sorted by SUM) on one table.
+
+    A submission row is marked :data:`BELOW_FLOOR` where it does not beat the better floor (the
+    floor row of lower mean SUM): the 95% paired scene-bootstrap interval of mean SUM (row) - mean
+    SUM (floor) is not entirely below 0; and :data:`TIED` where its difference from the nearest
+    submission row above it is within that noise (the interval contains 0). Rows without
+    per-scene sums (records older than them) are not marked. A submission whose per-window
+    protocol was not checked gets a footnote symbol (:data:`PROTOCOL_SYMBOLS`) naming the reason.
+    """
+    symbols: list[list[str]] = [[] for _ in rows]
+    tips: list[list[str]] = [[] for _ in rows]
+    notes: list[str] = []
+    floors = [r for r in rows if r.floor and r.scene_sums() is not None and np.isfinite(r.value("sum")[0])]
+    best_floor = min(floors, key=lambda r: r.value("sum")[0]) if floors else None
+    reasons: dict[str, str] = {}
+    above: Row | None = None
+    used_floor = used_tie = False
+    for i, row in enumerate(rows):
+        if not row.submission:
+            continue
+        if best_floor is not None:
+            d = paired_difference(row, best_floor)
+            if d is not None and not d.hi < 0:
+                symbols[i].append(BELOW_FLOOR)
+                tips[i].append(f"SUM minus {best_floor.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
+                used_floor = True
+        if above is not None:
+            d = paired_difference(row, above)
+            if d is not None and d.lo <= 0 <= d.hi:
+                symbols[i].append(TIED)
+                tips[i].append(f"SUM minus {above.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
+                used_tie = True
+        reason = row.protocol_reason()
+        if reason is not None:
+            if reason not in reasons and len(reasons) < len(PROTOCOL_SYMBOLS):
+                reasons[reason] = PROTOCOL_SYMBOLS[len(reasons)]
+            symbols[i].append(reasons.get(reason, PROTOCOL_SYMBOLS[-1]))
+        above = row
+    pct = f"{MARK_LEVEL:.0%}"
+    if used_floor:
+        assert best_floor is not None
+        notes.append(f"{BELOW_FLOOR} does not beat the better floor ({best_floor.label}, SUM "
+                     f"{best_floor.value('sum')[0]:.4g}): the {pct} paired scene-bootstrap interval of the SUM "
+                     "difference is not entirely below 0.")
+    if used_tie:
+        notes.append(f"{TIED} within the noise of the submission above it: the {pct} paired scene-bootstrap "
+                     "interval of the SUM difference contains 0.")
+    for reason, sym in reasons.items():
+        notes.append(f"{sym} per-window protocol not checked: {reason}.")
+    return Marks(symbols, tips, notes)

@@ -8,6 +8,7 @@ reads and writes them.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
@@ -24,10 +25,10 @@ if TYPE_CHECKING:
 
 SCHEMA_VERSION = 1
 
-#: Where a dataset comes from (``dataset.json`` ``source``): a scene source of the generators
-#: (:data:`oostraj_bench.generators.sources.SOURCES`) or a real-data importer
-#: (:data:`oostraj_bench.datasets.registry.IMPORTERS`); the one list of them (tested against both).
-SOURCES = ("sumo", "highway-env", "vifi", "jrdb", "oostraj-pkl")
+#: The form of a dataset's ``source`` (``dataset.json``): the name of a scene source of the
+#: generators (:data:`oostraj_bench.generators.sources.SOURCES`) or of a real-data importer
+#: (:data:`oostraj_bench.datasets.registry.IMPORTERS`), the registries that hold them.
+SOURCE_NAME = re.compile(r"[a-z][a-z0-9]*(?:-[a-z0-9]+)*")
 CAMERA_MODES = ("static", "ego", "unknown")
 SPLITS = ("train", "val", "test")
 AGENT_TYPES = ("pedestrian", "vehicle", "cyclist")
@@ -126,8 +127,9 @@ class DatasetMeta:
 
         if self.schema_version != SCHEMA_VERSION:
             raise DataError(f"{where}: schema_version: expected {SCHEMA_VERSION}, got {self.schema_version!r}")
-        if self.source not in SOURCES:
-            raise DataError(f"{where}: source: expected one of {SOURCES}, got {self.source!r}")
+        if not (isinstance(self.source, str) and SOURCE_NAME.fullmatch(self.source)):
+            raise DataError(f"{where}: source: expected a source name (lowercase letters, digits and '-'), "
+                            f"got {self.source!r}")
         if self.camera_mode not in CAMERA_MODES:
             raise DataError(f"{where}: camera_mode: expected one of {CAMERA_MODES}, got {self.camera_mode!r}")
         if not (isinstance(self.hz, (int, float)) and self.hz > 0):

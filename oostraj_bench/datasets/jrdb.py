@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from oostraj_bench.datasets.scene import AgentTrack, SceneData
+from oostraj_bench.datasets.scene import AgentTrack, ImportRead, SceneData
 from oostraj_bench.datasets.panorama import JRDB_STITCHED_SIZE, unwrap_track_x
 from oostraj_bench.datasets.parse import number, read_json
+from oostraj_bench.datasets.import_config import ImportConfig
 from oostraj_bench.infra.errors import DataError
 
 STITCHED_SIZE = JRDB_STITCHED_SIZE
@@ -172,16 +173,10 @@ def read_sequence(root: Path, seq: str, hz: float) -> tuple[SceneData, int]:
     return SceneData(seq, t, agents), step
 
 
-def import_jrdb(root: str | Path, out: str | Path, config: dict[str, Any], overwrite: bool = False,
-                progress: bool = True) -> str:
-    """Import every JRDB sequence of ``root/labels`` into a dataset at ``out``; return its hash."""
-    from oostraj_bench.datasets.assemble import build_dataset, check_imported_windows, finish_scenes
-    from oostraj_bench.datasets.import_config import parse_import_config
+def read_jrdb(root: Path, cfg: ImportConfig, *, progress: bool = True) -> ImportRead:
+    """Every JRDB sequence of ``root/labels``, read under import config ``cfg``."""
     from oostraj_bench.infra.progress import progress_bar
-    from oostraj_bench.data.storage import write_dataset
 
-    cfg = parse_import_config(config, "jrdb")
-    root = Path(root)
     d3, d2 = root / "labels" / "labels_3d", root / "labels" / "labels_2d_stitched"
     for d in (d3, d2):
         if not d.is_dir():
@@ -204,11 +199,6 @@ def import_jrdb(root: str | Path, out: str | Path, config: dict[str, Any], overw
         raise DataError(f"{d2}: sequences labelled at different rates: {sa} every {a} frame(s), {sb} every {b}; "
                         "import them as separate tasks")
     step = steps[seqs[0]]
-    scenes, splits = finish_scenes(scenes, cfg)
-    ds = build_dataset(scenes, name=cfg.task.name, source="jrdb", source_version="labels", hz=cfg.source.hz / step,
-                       splits=splits, config=config, noise=cfg.noise, image_size=STITCHED_SIZE, panorama=True,
-                       extra={"sequences": seqs, "sensor": "3D box centres (robot frame)" +
-                              (" + synthetic GPS noise" if cfg.noise else ""), "panorama": True,
-                              "label_step": step})
-    check_imported_windows(ds, cfg, scenes)
-    return write_dataset(out, ds, overwrite=overwrite)
+    return ImportRead(scenes, source_version="labels", hz=cfg.source.hz / step, image_size=STITCHED_SIZE, panorama=True,
+                      extra={"sequences": seqs, "sensor": "3D box centres (robot frame)" +
+                             (" + synthetic GPS noise" if cfg.noise else ""), "panorama": True, "label_step": step})

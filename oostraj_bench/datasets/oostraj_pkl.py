@@ -29,8 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from oostraj_bench.datasets.scene import AgentTrack, SceneData
+from oostraj_bench.datasets.scene import AgentTrack, ImportRead, SceneData
 from oostraj_bench.datasets.panorama import JRDB_STITCHED_SIZE as STITCHED_SIZE, unwrap_track_x
+from oostraj_bench.datasets.import_config import ImportConfig
 from oostraj_bench.infra.errors import DataError
 
 VIFI_KEYS = ("video", "timestamp", "bbx", "imu", "nearst_gps", "interl_gps")
@@ -93,9 +94,9 @@ def _windows_jrdb(raw: Any, path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def import_oostraj_pkl(path: str | Path, out: str | Path, config: dict[str, Any], kind: str = "vifi",
-                       overwrite: bool = False, progress: bool = True) -> str:
-    """Import the paper's ``vifi_data.pkl`` (``kind = "vifi"``) or ``jrdb.pkl`` (``"jrdb"``).
+def read_oostraj_pkl(path: Path, cfg: ImportConfig, *, progress: bool = True, kind: str = "vifi") -> ImportRead:
+    """The paper's ``vifi_data.pkl`` (``kind = "vifi"``) or ``jrdb.pkl`` (``"jrdb"``), read under
+    import config ``cfg``; one scene per window, split as the released code splits them.
 
     Every subject is a ``pedestrian`` (a pickle does not tell types; both hold people). Vi-Fi GPS
     goes to ENU metres about **one** origin for the whole pickle, the mean of its fixes (recorded
@@ -105,15 +106,9 @@ def import_oostraj_pkl(path: str | Path, out: str | Path, config: dict[str, Any]
     """
     import pymap3d
 
-    from oostraj_bench.datasets.assemble import build_dataset, check_imported_windows
-    from oostraj_bench.datasets.import_config import parse_import_config
     from oostraj_bench.datasets.splits import clean_split
     from oostraj_bench.infra.safe_pickle import load_restricted
-    from oostraj_bench.data.storage import write_dataset
 
-    if kind not in ("vifi", "jrdb"):
-        raise DataError(f"--kind {kind!r}: expected 'vifi' or 'jrdb'")
-    cfg = parse_import_config(config, kind)
     p = Path(path)
     raw = load_restricted(p)
     wins = _windows_vifi(raw, p) if kind == "vifi" else _windows_jrdb(raw, p)
@@ -166,11 +161,10 @@ def import_oostraj_pkl(path: str | Path, out: str | Path, config: dict[str, Any]
     if same_stream:
         extra["warning"] = (f"{same_stream} of {len(wins)} windows give every subject the same sensor stream "
                             "(the released preprocessing's stacking defect); their context pairs carry no information")
-    ds = build_dataset(scenes, name=cfg.task.name, source="oostraj-pkl", source_version=kind, hz=cfg.source.hz,
-                       splits=splits, config=config, noise=cfg.noise, image_size=size, extra=extra,
-                       panorama=kind == "jrdb")
-    check_imported_windows(ds, cfg, scenes)
-    return write_dataset(out, ds, overwrite=overwrite)
+    return ImportRead(scenes, source_version=kind, hz=cfg.source.hz, image_size=size, extra=extra,
+                      panorama=kind == "jrdb", splits=splits)
+
+
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,13 @@
 """What every importer produces: a scene's frame times, its agents' tracks, its camera where known.
 
-Importers read their files into :class:`SceneData`; :mod:`~oostraj_bench.datasets.assemble`
+Importers read their files into :class:`SceneData` (an :class:`ImportRead` of them); :mod:`~oostraj_bench.datasets.assemble`
 turns those into the schema's tables, and :mod:`~oostraj_bench.datasets.splits` cuts them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,32 @@ class SceneData:
     t: np.ndarray
     agents: list[AgentTrack]
     camera: StaticCamera | None = None
+
+
+@dataclass
+class ImportRead:
+    """What an importer's reader gives the import template
+    (:func:`oostraj_bench.datasets.registry.run_import`), which owns the rest: the config's
+    synthetic noise and split protocol, the tables, the window check and the atomic write.
+
+    Attributes:
+        scenes: the scenes read, in a stable order.
+        source_version: what version of the source's format was read (``dataset.json``).
+        hz: frames per second of the scenes.
+        image_size: (width, height) px of the camera images.
+        extra: what ``dataset.json`` ``extra`` records of the import (applied, skipped).
+        panorama: the image is a 360 deg panorama (box x wraps around).
+        splits: the scene ids per split where the source fixes them (the paper's pickles); None:
+            the import config's protocol splits them.
+    """
+
+    scenes: list[SceneData]
+    source_version: str
+    hz: float
+    image_size: tuple[int, int]
+    extra: dict[str, Any] = field(default_factory=dict)
+    panorama: bool = False
+    splits: dict[str, list[str]] | None = None
 
 
 def resample_linear(t_src: np.ndarray, v_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:

@@ -37,8 +37,9 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 
-from oostraj_bench.datasets.scene import AgentTrack, SceneData, StaticCamera, resample_linear, resample_nearest
+from oostraj_bench.datasets.scene import AgentTrack, ImportRead, SceneData, StaticCamera, resample_linear, resample_nearest
 from oostraj_bench.datasets.parse import number, read_json
+from oostraj_bench.datasets.import_config import ImportConfig
 from oostraj_bench.infra.errors import DataError
 
 #: The ZED camera of Vi-Fi (1280x720).
@@ -290,25 +291,20 @@ def read_sequence(seq: Path, tz: ZoneInfo, offsets: dict[str, dict[str, float]] 
     return SequenceRead(SceneData(seq.name, t_frames - t_frames[0], agents, camera), size, skipped, shift, pose_file)
 
 
-def import_vifi(root: str | Path, out: str | Path, config: dict[str, Any], overwrite: bool = False,
-                progress: bool = True, camera_pose: str | Path | None = None) -> str:
-    """Import every Vi-Fi sequence under ``root`` into a dataset at ``out``; return its content hash.
+def read_vifi(root: Path, cfg: ImportConfig, *, progress: bool = True, camera_pose: str | Path | None = None) -> ImportRead:
+    """Every Vi-Fi sequence under ``root``, read under import config ``cfg``
+    (``oostraj_bench/datasets/configs/vifi-paper.toml``: the task name and seed, the split
+    protocol, the frame rate, the time zone and the window spec).
 
-    ``config`` is an import config (``oostraj_bench/datasets/configs/vifi-paper.toml``): the
-    task name and seed, the split protocol, the frame rate, the time zone and the window spec.
     A ``meta_outdoor.csv`` under ``root`` corrects the phones' clocks
     (:mod:`~oostraj_bench.datasets.vifi_clocks`); a camera pose in a sequence folder, or
     ``camera_pose`` for every sequence without one, gives the dataset its static camera
     (:mod:`~oostraj_bench.datasets.camera_pose`). ``dataset.json`` ``extra`` records what was
     applied and skipped.
     """
-    from oostraj_bench.datasets.assemble import build_dataset, check_imported_windows, finish_scenes
-    from oostraj_bench.datasets.import_config import parse_import_config
     from oostraj_bench.datasets.vifi_clocks import find_offset_table, read_offset_table
     from oostraj_bench.infra.progress import progress_bar
-    from oostraj_bench.data.storage import write_dataset
 
-    cfg = parse_import_config(config, "vifi")
     try:
         tz = ZoneInfo(cfg.source.timezone)
     except (ZoneInfoNotFoundError, ValueError):
@@ -316,8 +312,8 @@ def import_vifi(root: str | Path, out: str | Path, config: dict[str, Any], overw
     pose_path = Path(camera_pose) if camera_pose is not None else None
     if pose_path is not None and not pose_path.is_file():
         raise DataError(f"{pose_path}: camera pose file not found")
-    seqs = find_sequences(Path(root))
-    table_path = find_offset_table(Path(root))
+    seqs = find_sequences(root)
+    table_path = find_offset_table(root)
     table = read_offset_table(table_path) if table_path is not None else None
     reads: list[SequenceRead] = []
     bar = progress_bar(len(seqs), "import vifi", unit="seq", enabled=progress)
@@ -328,7 +324,6 @@ def import_vifi(root: str | Path, out: str | Path, config: dict[str, Any], overw
     scenes = [r.scene for r in reads]
     if len({s.scene_id for s in scenes}) != len(scenes):
         raise DataError(f"{root}: two sequence folders share a name; give each its own")
-    scenes, splits = finish_scenes(scenes, cfg)
     skipped: dict[str, int] = {}
     for r in reads:
         for tag, n in r.skipped.items():
@@ -342,7 +337,4 @@ def import_vifi(root: str | Path, out: str | Path, config: dict[str, Any], overw
     if any(r.pose_file for r in reads):
         extra["camera_pose"] = {r.scene.scene_id: r.pose_file.name for r in reads if r.pose_file}
         extra["reference"] = cfg.reference.as_meta(cfg.reference_given)
-    ds = build_dataset(scenes, name=cfg.task.name, source="vifi", source_version="vott-2.1", hz=cfg.source.hz,
-                       splits=splits, config=config, noise=cfg.noise, image_size=reads[-1].size, extra=extra)
-    check_imported_windows(ds, cfg, scenes)
-    return write_dataset(out, ds, overwrite=overwrite)
+    return ImportRead(scenes, source_version="vott-2.1", hz=cfg.source.hz, image_size=reads[-1].size, extra=extra)

@@ -67,9 +67,9 @@ def test_missing_files_and_bad_meta(tmp_path: Path) -> None:
         read_dataset(tmp_path)
     p = synthetic_dataset(tmp_path / "a")
     meta = json.loads((p / "dataset.json").read_text())
-    meta["source"] = "carla"
+    meta["source"] = "Carla 0.9"
     (p / "dataset.json").write_text(json.dumps(meta))
-    with pytest.raises(DataError, match="source: expected one of"):
+    with pytest.raises(DataError, match="source: expected a source name"):
         read_dataset(p)
     (p / "dataset.json").write_text("{not json")
     with pytest.raises(DataError, match="dataset.json: not valid JSON"):

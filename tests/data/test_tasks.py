@@ -369,3 +369,22 @@ def test_a_held_out_seed_moves_the_cache_entry_without_naming_the_seed(monkeypat
     assert "918273645" not in str(held)
     monkeypatch.setenv("OOSTRAJ_TEST_SEED", "918273646")
     assert cache_path(MINI, config) not in (held, public)
+
+
+def test_one_registry_per_extension_point_and_the_source_names_follow_from_them() -> None:
+    """Scene sources, importers and tasks each have one registry; a dataset's ``source`` is a name of
+    one of the first two (never of both), and every task names a registered source or importer."""
+    from oostraj_bench.data.schema import SOURCE_NAME
+    from oostraj_bench.datasets.registry import IMPORTERS
+    from oostraj_bench.generators import sources
+    from oostraj_bench.generators.pipeline import parse_config
+
+    assert not set(sources.SOURCES) & set(IMPORTERS)
+    assert all(SOURCE_NAME.fullmatch(n) for n in [*sources.SOURCES, *IMPORTERS])
+    reg = default_registry()
+    for tid in reg.ids():
+        spec = reg.get(tid)
+        if spec.producer:
+            assert parse_config(read_task_config(spec)).task.source in sources.SOURCES, tid
+        else:
+            assert spec.importer in IMPORTERS and not spec.normalizer, tid

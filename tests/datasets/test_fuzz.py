@@ -23,9 +23,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from oostraj_bench.data.storage import read_dataset
-from oostraj_bench.datasets.jrdb import import_jrdb
-from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl, import_oostraj_pkl
-from oostraj_bench.datasets.vifi import import_vifi
+from oostraj_bench.datasets.registry import run_import
+from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl
 from oostraj_bench.evaluation.submission import read_predictions
 from oostraj_bench.infra.errors import OostrajError
 from real_fixtures import NY, import_config, write_jrdb, write_vifi_sequence
@@ -160,7 +159,7 @@ def test_vifi_import_survives_mutated_files(vifi_root: Path, data: st.DataObject
             k = data.draw(st.integers(0, len(lines) - 1))
             lines[k] = data.draw(st.text(alphabet=st.characters(codec="utf-8"), max_size=40))
             csv.write_text("\n".join(lines) + "\n")
-        _expect_clean(lambda out: import_vifi(root, out, import_config("vifi"), progress=False), Path(tmp.name))
+        _expect_clean(lambda out: run_import("vifi", root, out, import_config("vifi"), progress=False), Path(tmp.name))
 
 
 @FUZZ
@@ -171,7 +170,7 @@ def test_jrdb_import_survives_mutated_files(jrdb_root: Path, data: st.DataObject
         files = sorted((root / "labels").rglob("*.json"))
         f = data.draw(st.sampled_from(files))
         (_mutate_json if data.draw(st.booleans()) else _mutate_bytes)(f, data)
-        _expect_clean(lambda out: import_jrdb(root, out, import_config("jrdb"), progress=False), Path(tmp.name))
+        _expect_clean(lambda out: run_import("jrdb", root, out, import_config("jrdb"), progress=False), Path(tmp.name))
 
 
 @FUZZ
@@ -182,7 +181,7 @@ def test_pickle_import_survives_mutated_bytes(pkl_file: Path, data: st.DataObjec
         _mutate_bytes(path, data)
         cfg = import_config("vifi")
         cfg["windows"] = {**cfg["windows"], "t_obs": 20, "t_pred": 20}
-        _expect_clean(lambda out: import_oostraj_pkl(path, out, cfg, kind="vifi", progress=False), Path(tmp.name))
+        _expect_clean(lambda out: run_import("oostraj-pkl", path, out, cfg, kind="vifi", progress=False), Path(tmp.name))
 
 
 @pytest.fixture(scope="module")

@@ -17,10 +17,9 @@ import pytest
 import torch
 
 from oostraj_bench.cli import main
-from oostraj_bench.datasets.jrdb import import_jrdb
-from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl, import_oostraj_pkl
+from oostraj_bench.datasets.registry import run_import
+from oostraj_bench.datasets.oostraj_pkl import export_oostraj_pkl
 from oostraj_bench.datasets.splits import paper_split
-from oostraj_bench.datasets.vifi import import_vifi
 from oostraj_bench.infra.errors import DataError
 from oostraj_bench.infra.safe_pickle import load_restricted
 from oostraj_bench.data.storage import read_dataset
@@ -50,7 +49,7 @@ def other_tz():
 
 def test_vifi_import_gives_each_subject_its_own_streams(tmp_path: Path, other_tz) -> None:
     root = write_vifi(tmp_path / "vifi")
-    import_vifi(root, tmp_path / "ds", import_config("vifi"), progress=False)
+    run_import("vifi", root, tmp_path / "ds", import_config("vifi"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     assert ds.meta.source == "vifi" and ds.meta.extra["camera_intrinsics"]["fx"] == 528.365
     scene = "20211004_142803"
@@ -82,7 +81,7 @@ def test_vifi_import_gives_each_subject_its_own_streams(tmp_path: Path, other_tz
 
 def test_vifi_clean_protocol_splits_by_sequence(tmp_path: Path) -> None:
     root = write_vifi(tmp_path / "vifi", n_sequences=3)
-    import_vifi(root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
+    run_import("vifi", root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
     sp = read_dataset(tmp_path / "ds").meta.splits
     allids = sorted(sum(sp.values(), []))
     assert allids == sorted(p.name for p in root.iterdir()) and not any("#" in s for s in allids)
@@ -135,14 +134,14 @@ def test_vifi_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, breakage:
         lines.insert(3, lines[k].replace(lines[k].split(",")[2], "abc"))
         csv.write_text("\n".join(lines) + "\n")
     with pytest.raises(DataError, match=match) as e:
-        import_vifi(root, tmp_path / "ds", import_config("vifi"), progress=False)
+        run_import("vifi", root, tmp_path / "ds", import_config("vifi"), progress=False)
     assert "\n" not in str(e.value)
     assert not (tmp_path / "ds").exists() and not any(p.name.startswith(".ds") for p in tmp_path.iterdir())
 
 
 def test_jrdb_import_labels_occlusion_timestamps_and_noise(tmp_path: Path) -> None:
     root = write_jrdb(tmp_path / "jrdb")
-    import_jrdb(root, tmp_path / "ds", import_config("jrdb"), progress=False)
+    run_import("jrdb", root, tmp_path / "ds", import_config("jrdb"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     assert ds.meta.extra["image_size"] == [3760, 480] and ds.meta.camera_mode == "unknown"
     scene = ds.meta.splits["test"][0]
@@ -155,14 +154,14 @@ def test_jrdb_import_labels_occlusion_timestamps_and_noise(tmp_path: Path) -> No
     ag = ds.agents.filter(pc.equal(ds.agents.column("agent_id"), "pedestrian:1"))
     assert ag.column("height").to_pylist()[0] == pytest.approx(1.7)
     noisy = import_config("jrdb", noise={"gps": {"sigma_white_m": 1.0, "sigma_bias_m": 0.5}})
-    import_jrdb(root, tmp_path / "noisy", noisy, progress=False)
+    run_import("jrdb", root, tmp_path / "noisy", noisy, progress=False)
     n1 = _agent(read_dataset(tmp_path / "noisy"), scene, "pedestrian:1")
     err = np.hypot(n1["sensor_x"] - n1["world_x"], n1["sensor_y"] - n1["world_y"])
     assert 0.3 < np.sqrt(np.mean(err ** 2)) < 3.0
     np.testing.assert_allclose(n1["world_x"], p1["world_x"])
     # without timestamps files the frames are 1/hz apart
     root2 = write_jrdb(tmp_path / "jrdb2", seqs=("a",), timestamps=False)
-    import_jrdb(root2, tmp_path / "ds2", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root2, tmp_path / "ds2", import_config("jrdb", "clean"), progress=False)
     t = _agent(read_dataset(tmp_path / "ds2"), "a", "pedestrian:2")["t"]
     np.testing.assert_allclose(np.diff(t), 1 / 15)
 
@@ -171,7 +170,7 @@ def test_jrdb_import_gives_the_fixtures_positions_and_boxes(tmp_path: Path) -> N
     from real_fixtures import fake_box
 
     root = write_jrdb(tmp_path / "jrdb", seqs=("bytes-cafe-2019-02-07_0",), n_frames=60)
-    import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     occl = [0.0, 0.25, 0.75, 1.0]
     for j in range(3):
@@ -196,7 +195,7 @@ def test_vifi_import_gives_the_fixtures_boxes_and_positions(tmp_path: Path) -> N
     root = tmp_path / "vifi"
     start = dt.datetime(2021, 10, 4, 14, 28, 3, 250000, tzinfo=NY)
     write_vifi_sequence(root, "20211004_142803", start, 60)
-    import_vifi(root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
+    run_import("vifi", root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     # the GPS origin is the mean of all phones' fixes (1 Hz, from 2 s before to 2 s after the frames)
     tg = np.arange(-2.0, 60 * 0.1 + 2.0, 1.0)
@@ -220,12 +219,12 @@ def test_jrdb_bad_input(tmp_path: Path) -> None:
     data["labels"]["000004.jpg"][1]["attributes"]["occlusion"] = "Partially"
     p2.write_text(json.dumps(data))
     with pytest.raises(DataError, match=r"a.json: labels\[000004\]\[1\].attributes.occlusion: unknown value 'Partially'"):
-        import_jrdb(root, tmp_path / "ds", import_config("jrdb"), progress=False)
+        run_import("jrdb", root, tmp_path / "ds", import_config("jrdb"), progress=False)
     p2.unlink()
     with pytest.raises(DataError, match="labels_2d_stitched/a.json: file not found"):
-        import_jrdb(root, tmp_path / "ds", import_config("jrdb"), progress=False)
+        run_import("jrdb", root, tmp_path / "ds", import_config("jrdb"), progress=False)
     with pytest.raises(DataError, match="labels/labels_3d: folder not found"):
-        import_jrdb(tmp_path / "nothing", tmp_path / "ds", import_config("jrdb"), progress=False)
+        run_import("jrdb", tmp_path / "nothing", tmp_path / "ds", import_config("jrdb"), progress=False)
     assert not (tmp_path / "ds").exists()
 
 
@@ -344,7 +343,7 @@ def test_export_round_trip_and_import_checks_boxes(tmp_path: Path, tiny_dataset:
     n = sm.n_windows
     cfg = import_config("vifi")
     cfg["windows"] = {**cfg["windows"], "t_obs": 20, "t_pred": 20}
-    import_oostraj_pkl(tmp_path / "vifi_data.pkl", tmp_path / "back", cfg, kind="vifi", progress=False)
+    run_import("oostraj-pkl", tmp_path / "vifi_data.pkl", tmp_path / "back", cfg, kind="vifi", progress=False)
     back = read_dataset(tmp_path / "back")
     # the released split read back: its evaluation set is the export's test windows
     assert back.meta.splits["test"] == [f"w{i:05d}" for i in range(sm.n_test)] and back.meta.source == "oostraj-pkl"
@@ -366,7 +365,7 @@ def test_export_round_trip_and_import_checks_boxes(tmp_path: Path, tiny_dataset:
     # float32 GPS, as the released code stores it: about 0.33 m of rounding at the Vi-Fi site
     raw32 = dict(raw, interl_gps=[g.float() for g in raw["interl_gps"]], nearst_gps=[g.float() for g in raw["nearst_gps"]])
     (tmp_path / "f32.pkl").write_bytes(pickle.dumps(raw32))
-    import_oostraj_pkl(tmp_path / "f32.pkl", tmp_path / "f32", cfg, kind="vifi", progress=False)
+    run_import("oostraj-pkl", tmp_path / "f32.pkl", tmp_path / "f32", cfg, kind="vifi", progress=False)
     a, c = read_dataset(tmp_path / "back").tracks, read_dataset(tmp_path / "f32").tracks
     err = np.abs(np.stack([a.column(k).to_numpy() - c.column(k).to_numpy() for k in ("sensor_x", "sensor_y")], 1))
     assert 0.1 < err[:, 0].max() <= 0.34 and err[:, 1].max() <= 0.22, err.max(axis=0)
@@ -375,18 +374,18 @@ def test_export_round_trip_and_import_checks_boxes(tmp_path: Path, tiny_dataset:
     bad["bbx"][0][5, 0] = torch.tensor([5000.0, 100.0, 80.0, 30.0])  # [left, top, height, width]
     bad["bbx"][0][6, 0] = torch.tensor([-900.0, 100.0, 80.0, 30.0])
     (tmp_path / "out.pkl").write_bytes(pickle.dumps(bad))
-    import_oostraj_pkl(tmp_path / "out.pkl", tmp_path / "out", cfg, kind="vifi", progress=False)
+    run_import("oostraj-pkl", tmp_path / "out.pkl", tmp_path / "out", cfg, kind="vifi", progress=False)
     w0 = _agent(read_dataset(tmp_path / "out"), "w00000", "subject0")
     assert not w0["in_image"][5] and not w0["visible"][5] and not w0["in_image"][6] and not w0["visible"][6]
     assert w0["box_x"][5] == 5000.0 and w0["in_image"][4] and w0["visible"][4]
     # the released preprocessing's defect (every subject the same stream) is detected
     raw["interl_gps"] = [g[:, :1].repeat(1, 3, 1) for g in raw["interl_gps"]]
     (tmp_path / "same.pkl").write_bytes(pickle.dumps(raw))
-    import_oostraj_pkl(tmp_path / "same.pkl", tmp_path / "same", cfg, kind="vifi", progress=False)
+    run_import("oostraj-pkl", tmp_path / "same.pkl", tmp_path / "same", cfg, kind="vifi", progress=False)
     assert "stacking defect" in read_dataset(tmp_path / "same").meta.extra["warning"]
     (tmp_path / "evil.pkl").write_bytes(pickle.dumps({"bbx": [_Evil()]}))
     with pytest.raises(DataError, match="refused to unpickle"):
-        import_oostraj_pkl(tmp_path / "evil.pkl", tmp_path / "e", cfg, kind="vifi", progress=False)
+        run_import("oostraj-pkl", tmp_path / "evil.pkl", tmp_path / "e", cfg, kind="vifi", progress=False)
     assert not (tmp_path / "e").exists()
 
 
@@ -430,7 +429,7 @@ def test_import_the_jrdb_pickle_layout(tmp_path: Path) -> None:
     pos = [rng.normal(0, 5, (60, 3, 3)) for _ in range(5)]
     (tmp_path / "jrdb.pkl").write_bytes(pickle.dumps((boxes, [torch.tensor(p) for p in pos])))
     cfg = import_config("jrdb")
-    import_oostraj_pkl(tmp_path / "jrdb.pkl", tmp_path / "ds", cfg, kind="jrdb", progress=False)
+    run_import("oostraj-pkl", tmp_path / "jrdb.pkl", tmp_path / "ds", cfg, kind="jrdb", progress=False)
     ds = read_dataset(tmp_path / "ds")
     assert ds.meta.splits["test"] == ["w00000", "w00001", "w00002", "w00003"] and ds.meta.extra["image_size"] == [3760, 480]
     s2 = _agent(ds, "w00000", "subject2")
@@ -438,4 +437,4 @@ def test_import_the_jrdb_pickle_layout(tmp_path: Path) -> None:
     np.testing.assert_allclose(s2["sensor_x"], pos[0][:, 2, 0])
     (tmp_path / "bad.pkl").write_bytes(pickle.dumps((boxes, pos[:2])))
     with pytest.raises(DataError, match="5 box windows but 2 position windows"):
-        import_oostraj_pkl(tmp_path / "bad.pkl", tmp_path / "ds2", cfg, kind="jrdb", progress=False)
+        run_import("oostraj-pkl", tmp_path / "bad.pkl", tmp_path / "ds2", cfg, kind="jrdb", progress=False)

@@ -12,9 +12,8 @@ import pyarrow.compute as pc
 import pytest
 
 from oostraj_bench.cli import main
-from oostraj_bench.datasets.jrdb import import_jrdb
+from oostraj_bench.datasets.registry import run_import
 from oostraj_bench.datasets.panorama import wrap_x
-from oostraj_bench.datasets.vifi import import_vifi
 from oostraj_bench.infra.errors import DataError
 from oostraj_bench.data.storage import read_dataset
 from real_fixtures import (NY, SITE, camera_box, import_config, seam_centre_x, subject_enu, vifi_camera, write_jrdb,
@@ -38,7 +37,7 @@ def test_jrdb_track_across_the_seam_is_continuous(tmp_path: Path) -> None:
     written = np.array([[o["box"][0], o["box"][2]] for f in sorted(raw) for o in raw[f] if o["label_id"] == "pedestrian:4"])
     assert (written[:, 0] + written[:, 1] > 3760).any() and (written[:, 0] < 3760).all()  # JRDB's way: x in [0, 3760)
     assert np.abs(np.diff(written[:, 0])).max() > 3000  # the raw labels jump across the seam
-    import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     p4 = _agent(ds, "a", "pedestrian:4")
     centre = p4["box_x"] + p4["box_w"] / 2
@@ -57,7 +56,7 @@ def test_jrdb_track_across_the_seam_is_continuous(tmp_path: Path) -> None:
 
 def test_jrdb_every_sixth_frame_is_read_at_its_true_times(tmp_path: Path) -> None:
     root = write_jrdb(tmp_path / "jrdb", seqs=("a", "b"), n_frames=50, frame_step=6, first_id=3)
-    import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
     ds = read_dataset(tmp_path / "ds")
     assert ds.meta.hz == pytest.approx(2.5) and ds.meta.extra["label_step"] == 6
     p1 = _agent(ds, "a", "pedestrian:1")
@@ -74,7 +73,7 @@ def test_jrdb_every_sixth_frame_is_read_at_its_true_times(tmp_path: Path) -> Non
     assert len(ws) > 0 and ws.inputs.dt == pytest.approx(0.4)
     # without the timestamps files: frame id / 15 Hz
     root2 = write_jrdb(tmp_path / "jrdb2", seqs=("a",), n_frames=80, frame_step=6, timestamps=False)
-    import_jrdb(root2, tmp_path / "ds2", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root2, tmp_path / "ds2", import_config("jrdb", "clean"), progress=False)
     np.testing.assert_allclose(np.diff(_agent(read_dataset(tmp_path / "ds2"), "a", "pedestrian:2")["t"]), 0.4)
     # a labelled frame missing in the middle is a frame without labels, not a shift of the rest
     for kind in ("labels_3d", "labels_2d_stitched"):
@@ -82,7 +81,7 @@ def test_jrdb_every_sixth_frame_is_read_at_its_true_times(tmp_path: Path) -> Non
         d = json.loads(f.read_text())
         del d["labels"][f"{6 * 10:06d}." + ("pcd" if kind == "labels_3d" else "jpg")]
         f.write_text(json.dumps(d))
-    import_jrdb(root2, tmp_path / "ds3", import_config("jrdb", "clean"), progress=False)
+    run_import("jrdb", root2, tmp_path / "ds3", import_config("jrdb", "clean"), progress=False)
     p = _agent(read_dataset(tmp_path / "ds3"), "a", "pedestrian:2")
     assert 10 not in p["frame"].tolist() and p["frame"][-1] == 79
     np.testing.assert_allclose(p["t"], p["frame"] * 0.4, atol=1e-9)
@@ -94,7 +93,7 @@ def test_jrdb_rates_that_differ_and_imports_without_windows_are_refused(tmp_path
     for kind in ("labels_3d", "labels_2d_stitched"):
         (root / "labels" / kind / "b.json").write_text((tmp_path / "other" / "labels" / kind / "b.json").read_text())
     with pytest.raises(DataError, match="labelled at different rates: .* every 1 frame.*every 6"):
-        import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+        run_import("jrdb", root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
     # too short for a window: one line naming the longest track, exit 2, nothing written
     short = write_jrdb(tmp_path / "short", seqs=("a", "b"), n_frames=30)
     cfg = tmp_path / "c.toml"
@@ -120,7 +119,7 @@ def test_jrdb_box_wider_than_the_panorama_is_refused(tmp_path: Path) -> None:
     d["labels"]["000007.jpg"][0]["box"][2] = 4000.0
     p2.write_text(json.dumps(d))
     with pytest.raises(DataError, match=r"a.json: labels\[000007\]\[0\].box: 4000 px wide, wider than the 3760-px panorama") as e:
-        import_jrdb(root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
+        run_import("jrdb", root, tmp_path / "ds", import_config("jrdb", "clean"), progress=False)
     assert "\n" not in str(e.value) and _nothing_written(tmp_path)
 
 
@@ -148,13 +147,13 @@ def _offset_table(root: Path, rows: dict[str, dict[str, float]]) -> Path:
 def test_vifi_phone_clock_offsets_are_applied(tmp_path: Path) -> None:
     shift = {"Subject1": 1.5, "Subject6": -0.8}
     write_vifi_sequence(tmp_path / "true", SEQ, START, 60)
-    import_vifi(tmp_path / "true", tmp_path / "ref", import_config("vifi", "clean"), progress=False)
+    run_import("vifi", tmp_path / "true", tmp_path / "ref", import_config("vifi", "clean"), progress=False)
     ref = read_dataset(tmp_path / "ref")
     root = tmp_path / "vifi"
     write_vifi_sequence(root, SEQ, START, 60, clock_offsets_s=shift)
-    import_vifi(root, tmp_path / "raw", import_config("vifi", "clean"), progress=False)  # no table yet
+    run_import("vifi", root, tmp_path / "raw", import_config("vifi", "clean"), progress=False)  # no table yet
     _offset_table(root, {SEQ: {k: 1000 * v for k, v in shift.items()}, "20211007_133041": {"Hansi": -1800.0}})
-    import_vifi(root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
+    run_import("vifi", root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
     ds, raw = read_dataset(tmp_path / "ds"), read_dataset(tmp_path / "raw")
     assert ds.meta.extra["clock_offsets_s"] == {SEQ: shift} and ds.meta.extra["clock_offset_table"] == "meta_outdoor.csv"
     def rel(d, s: str) -> dict[int, np.ndarray]:
@@ -177,14 +176,14 @@ def test_vifi_phone_clock_offsets_are_applied(tmp_path: Path) -> None:
     # an offset for a phone the sequence does not have: one line, nothing written
     _offset_table(root, {SEQ: {"Subject1": 1500.0, "Hansi": -1800.0}})
     with pytest.raises(DataError, match=r"meta_outdoor.csv: sequence 20211004_142803: phone 'Hansi' matches no phone") as e:
-        import_vifi(root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
+        run_import("vifi", root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
     assert "\n" not in str(e.value) and _nothing_written(tmp_path, "bad")
     _offset_table(root, {SEQ: {"A": 10.0}})  # 'A' is in every phone's file name
     with pytest.raises(DataError, match="phone 'A' matches 3 phones"):
-        import_vifi(root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
+        run_import("vifi", root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
     (root / "meta_outdoor.csv").write_text('s,x\n20211004_142803,"Subject1: soon"\n')
     with pytest.raises(DataError, match=r"meta_outdoor.csv: row 2: offsets: 'Subject1: soon': expected 'Name: milliseconds'"):
-        import_vifi(root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
+        run_import("vifi", root, tmp_path / "bad", import_config("vifi", "clean"), progress=False)
 
 
 def test_vifi_unknown_sensor_tags_are_skipped_and_counted(tmp_path: Path, capsys) -> None:
@@ -284,5 +283,5 @@ def test_vifi_bad_camera_pose_is_one_line_and_writes_nothing(tmp_path: Path, bre
         d["t_w2c"] = [1.0, 2.0]
     path.write_text(json.dumps(d))
     with pytest.raises(DataError, match=match) as e:
-        import_vifi(root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
+        run_import("vifi", root, tmp_path / "ds", import_config("vifi", "clean"), progress=False)
     assert "\n" not in str(e.value) and str(path) in str(e.value) and _nothing_written(tmp_path)

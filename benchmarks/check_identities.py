@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from oostraj_bench.data.tasks import read_task_config
     from oostraj_bench.evaluation.catalogue import default_registry
-    from oostraj_bench.generators.pipeline import first_test_scene_digest, metadata_digest
+    from oostraj_bench.generators.digests import first_test_scene_digest, metadata_digest
 
     reg = default_registry()
     synthetic = [t for t in reg.registration_order() if reg.get(t).producer]

@@ -29,7 +29,9 @@ import numpy as np
 
 
 def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
-    from oostraj_bench.generators.pipeline import parse_config, scene_seed, scene_tables
+    from oostraj_bench.generators.scene_plan import scene_seed
+    from oostraj_bench.generators.scene_tables import scene_tables
+    from oostraj_bench.generators.task_config import parse_config
     from oostraj_bench.generators.sumo_grid import build_scenario, record, step_bare
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
@@ -140,7 +142,9 @@ def bench_highway(n_scenes: int = 2, task: str = "synth-highway-ego-mini") -> di
     """Bare stepping against generation of ``n_scenes`` scenes of the highway ``task`` (its road,
     camera, ego inputs and noise): seconds, and their ratio."""
     from oostraj_bench.generators.highway import record_highway, step_bare_highway
-    from oostraj_bench.generators.pipeline import parse_config, scene_seed, scene_tables
+    from oostraj_bench.generators.scene_plan import scene_seed
+    from oostraj_bench.generators.scene_tables import scene_tables
+    from oostraj_bench.generators.task_config import parse_config
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
     from oostraj_bench.data.tasks import read_task_config
@@ -220,7 +224,9 @@ def bench_float_grid(task: str = "synth-urban-ego-v2-mini") -> dict[str, float]:
     from oostraj_bench.data.storage import parquet_bytes
     from oostraj_bench.data.tasks import read_task_config
     from oostraj_bench.evaluation.catalogue import default_registry
-    from oostraj_bench.generators.pipeline import parse_config, plan_task, scene_plan, scene_tables
+    from oostraj_bench.generators.pipeline import plan_task
+    from oostraj_bench.generators.scene_tables import scene_plan, scene_tables
+    from oostraj_bench.generators.task_config import parse_config
 
     cfg, splits = plan_task(parse_config(read_task_config(default_registry().get(task))))
     index = int(splits["test"][0][1:])

@@ -1,5 +1,5 @@
 """The steps that turn one recorded scene into its tables, in the order
-:func:`generators.pipeline.scene_tables` runs them:
+:func:`generators.scene_tables.scene_tables` runs them:
 
 1. the world frame (:func:`transformed`, where the task draws a transform per scene);
 2. the camera on every row it sees (:func:`static_view`, :func:`ego_view`): the rows, the pose

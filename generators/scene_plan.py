@@ -101,7 +101,7 @@ def draw_transform(rng: np.random.Generator, shift_m: float) -> WorldTransform:
 
 def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None) -> tuple[ScenePlan, ...]:
     """The plans of scenes ``0 .. n_scenes - 1`` of the task config ``cfg`` (a
-    :class:`generators.pipeline.GenerationConfig`), split by scene index in ``splits``.
+    :class:`generators.task_config.GenerationConfig`), split by scene index in ``splits``.
 
     ``test_seed``: a held-out seed that redraws the test scenes (simulator seeds, poles, world
     transforms); train and val are as without it. Raises ConfigError (one line, naming the scene)

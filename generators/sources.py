@@ -4,7 +4,7 @@ A :class:`SceneSource` says everything the pipeline needs to know of a simulator
 gives it (``[task] source``), its config table and dataclass, how to record one scene
 (``record(config, seed, scene_id) -> RecordedTracks``), its frame period, which camera modes it
 can carry and whether buildings can stand in its world, and which keys of its table every
-``dataset.json`` stores (:func:`generators.pipeline.normalized_config`).
+``dataset.json`` stores (:func:`generators.stored_config.normalized_config`).
 
 Adding a simulator: a module with its config dataclass (validated in ``__post_init__`` with
 :func:`oostraj_bench.infra.config.require`, a ``step_s`` attribute in seconds) and its ``record_scene``

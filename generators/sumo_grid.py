@@ -44,7 +44,7 @@ import numpy as np
 from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError, GenerationError
 
-from oostraj_bench.generators.recorded import STOPPED_MPS, RecordedTracks, carrier_stopped_fraction  # noqa: F401
+from oostraj_bench.generators.recorded import RecordedTracks, carrier_stopped_fraction
 from oostraj_bench.generators.workers import scene_temp_prefix
 
 __all__ = [

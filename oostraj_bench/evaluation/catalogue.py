@@ -21,7 +21,7 @@ from oostraj_bench.infra.errors import DataError, TaskError
 #: progress=, overwrite=, backend=...) -> content hash``.
 SYNTHETIC_PRODUCER = "generators.pipeline:generate"
 #: The function that fills a synthetic task config's defaults, as its datasets store it.
-SYNTHETIC_NORMALIZER = "generators.pipeline:normalize_config"
+SYNTHETIC_NORMALIZER = "generators.stored_config:normalize_config"
 
 
 def _synthetic(task_id: str, summary: str, config: str, **flags: object) -> TaskSpec:

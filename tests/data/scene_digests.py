@@ -7,7 +7,7 @@ they load::
     python tests/data/scene_digests.py [--ulp-jitter] TASK [TASK ...]
 
 prints one JSON object ``{task: sha256}`` on stdout: the sha256 over the scene's work files
-(:func:`generators.pipeline.files_digest`: its Parquet tables and its summary, each prefixed by
+(:func:`generators.work_files.files_digest`: its Parquet tables and its summary, each prefixed by
 its name and length), the bytes ``generate`` assembles the dataset from.
 
 ``--ulp-jitter`` stands in for a machine whose math kernels differ from this one's in the last
@@ -69,10 +69,10 @@ def install_ulp_jitter(assign=setattr) -> None:
 
 def scene_digest(task: str) -> str:
     """The digest of the first test scene of registered ``task``
-    (:func:`generators.pipeline.first_test_scene_digest`)."""
+    (:func:`generators.digests.first_test_scene_digest`)."""
     from oostraj_bench.data.tasks import read_task_config
     from oostraj_bench.evaluation.catalogue import default_registry
-    from oostraj_bench.generators.pipeline import first_test_scene_digest
+    from oostraj_bench.generators.digests import first_test_scene_digest
 
     return first_test_scene_digest(read_task_config(default_registry().get(task)))
 

@@ -32,8 +32,12 @@ import pyarrow as pa
 import pytest
 
 from oostraj_bench.generators import sources
-from oostraj_bench.generators.pipeline import (GenerationConfig, dataset_meta, normalized_config, parse_config, plan_task,
-                                 run_scene, work_files, files_digest, metadata_digest)
+from oostraj_bench.generators.pipeline import dataset_meta, plan_task
+from oostraj_bench.generators.digests import metadata_digest
+from oostraj_bench.generators.work_files import files_digest, work_files
+from oostraj_bench.generators.scene_tables import run_scene
+from oostraj_bench.generators.stored_config import normalized_config
+from oostraj_bench.generators.task_config import GenerationConfig, parse_config
 from oostraj_bench.generators.recorded import RecordedTracks
 from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import ConfigError

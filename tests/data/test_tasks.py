@@ -212,11 +212,11 @@ def test_the_cache_home_defaults_to_the_users_cache(monkeypatch: pytest.MonkeyPa
 
 def test_resolve_loads_the_short_spelling_of_the_projects_own_packages() -> None:
     from oostraj_bench.baselines.constant import MeanBox
-    from oostraj_bench.generators import pipeline
+    from oostraj_bench.generators import pipeline, stored_config
 
     assert resolve("generators.pipeline:generate") is pipeline.generate
     assert resolve("oostraj_bench.generators.pipeline:generate") is pipeline.generate
-    assert resolve(catalogue.SYNTHETIC_NORMALIZER) is pipeline.normalize_config
+    assert resolve(catalogue.SYNTHETIC_NORMALIZER) is stored_config.normalize_config
     assert resolve("baselines.constant:MeanBox") is MeanBox
     assert resolve("os.path:join") is __import__("os").path.join
 
@@ -377,7 +377,7 @@ def test_one_registry_per_extension_point_and_the_source_names_follow_from_them(
     from oostraj_bench.data.schema import SOURCE_NAME
     from oostraj_bench.datasets.registry import IMPORTERS
     from oostraj_bench.generators import sources
-    from oostraj_bench.generators.pipeline import parse_config
+    from oostraj_bench.generators.task_config import parse_config
 
     assert not set(sources.SOURCES) & set(IMPORTERS)
     assert all(SOURCE_NAME.fullmatch(n) for n in [*sources.SOURCES, *IMPORTERS])

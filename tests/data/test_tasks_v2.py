@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from oostraj_bench.generators.pipeline import normalize_config, parse_config
+from oostraj_bench.generators.stored_config import normalize_config
+from oostraj_bench.generators.task_config import parse_config
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.samples import window_spec

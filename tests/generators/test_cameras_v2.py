@@ -8,14 +8,14 @@ strict separation rule (50 m or 90 deg), so that val/test poles are redrawn, not
 from __future__ import annotations
 
 import copy
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from oostraj_bench.generators.camera_rig import CameraConfig, grid_junctions, separated_pole, street_pole, street_segments
-from oostraj_bench.generators.pipeline import generate, parse_config, split_scenes
+from oostraj_bench.generators.pipeline import generate, split_scenes
+from oostraj_bench.generators.task_config import parse_config
 from oostraj_bench.generators.scene_plan import CAMERA_TAG, WorldTransform, plan_scenes
 from oostraj_bench.geometry.camera import box_corners, project_boxes
 from oostraj_bench.geometry.camera_separation import closest, is_near, pose_of

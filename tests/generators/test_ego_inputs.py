@@ -85,7 +85,8 @@ def test_the_plan_is_the_one_made_at_the_last_observed_frame_in_the_body_frame(e
 def test_the_plan_knows_nothing_of_the_other_agents(ego_data: Path) -> None:
     """The ego columns are a function of the carrier's own track, desired speed and route: the
     same with every other agent removed from the recording."""
-    from oostraj_bench.generators.pipeline import ego_columns, parse_config
+    from oostraj_bench.generators.scene_tables import ego_columns
+    from oostraj_bench.generators.task_config import parse_config
     from oostraj_bench.generators.recorded import RecordedTracks
 
     cfg = parse_config(copy.deepcopy(TINY_EGO))
@@ -124,7 +125,7 @@ def test_a_static_camera_gives_no_ego_inputs(tiny_dataset: Path) -> None:
 
 
 def test_ego_inputs_on_a_static_camera_are_refused_naming_the_key() -> None:
-    from oostraj_bench.generators.pipeline import parse_config
+    from oostraj_bench.generators.task_config import parse_config
 
     cfg = copy.deepcopy(TINY_EGO)
     cfg["camera"] = {"mode": "static", "ego_inputs": True}

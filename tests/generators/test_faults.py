@@ -26,9 +26,12 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-import oostraj_bench.generators.pipeline as pipeline
+import oostraj_bench.generators.work_files as work_files
 from conftest import TINY_CONFIG, synthetic_dataset
-from oostraj_bench.generators.pipeline import generate, lock_path, parse_config, work_dir
+from oostraj_bench.generators.pipeline import generate
+from oostraj_bench.generators.output_lock import lock_path
+from oostraj_bench.generators.work_files import work_dir
+from oostraj_bench.generators.task_config import parse_config
 from oostraj_bench.infra.atomic import atomic_directory, sweep_stale, write_bytes_atomic, write_text_atomic
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.data.storage import read_dataset, read_meta
@@ -55,7 +58,7 @@ FAKE_CONFIG["task"]["name"] = "faults-fake-test"
 
 
 def fake_scenes(synth: Path) -> Callable[[Any, int], tuple[dict, list, str]]:
-    """A stand-in for :func:`generators.pipeline.run_scene`: scene ``i`` of the dataset ``synth``."""
+    """A stand-in for :func:`generators.scene_tables.run_scene`: scene ``i`` of the dataset ``synth``."""
     tables = {k: pq.read_table(synth / f"{k}.parquet") for k in ("agents", "tracks", "cameras")}
 
     def run_scene(cfg: Any, index: int) -> tuple[dict, list, str]:
@@ -73,7 +76,7 @@ def synth(tmp_path: Path) -> Path:
 @pytest.fixture()
 def faked(synth: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """Scenes of this process come from :func:`fake_scenes`; returns the source dataset."""
-    monkeypatch.setattr(pipeline, "run_scene", fake_scenes(synth))
+    monkeypatch.setattr(work_files, "run_scene", fake_scenes(synth))
     return synth
 
 
@@ -200,6 +203,7 @@ import json, os, re, resource, signal, sys, time
 from pathlib import Path
 sys.path[:0] = [sys.argv[1], sys.argv[2], str(Path(sys.argv[2]).parent)]  # the repo, this folder, tests/
 import oostraj_bench.generators.pipeline as pipeline
+import oostraj_bench.generators.work_files as work_files
 from oostraj_bench.infra.atomic import write_bytes_atomic
 from test_faults import fake_scenes
 
@@ -232,7 +236,7 @@ else:
         if index == job.get("arm_at", -1):
             arm()
         return scenes(cfg, index)
-    pipeline.run_scene = run_scene
+    work_files.run_scene = run_scene
     if job.get("arm_at") is None:
         arm()
     pipeline.generate(job["config"], Path(job["out"]), progress=False, overwrite=job.get("overwrite", False))
@@ -462,12 +466,12 @@ def test_a_scene_killed_while_written_is_not_taken_as_finished(trap: str, synth:
     else:
         assert proc.wait(60) == -signal.SIGXFSZ, proc.log.read_text()[-800:]
     work = work_dir(out)
-    assert pipeline.scene_finished(work, "s0000")
+    assert work_files.scene_finished(work, "s0000")
     for sid in ("s0000", "s0001"):
-        if pipeline.scene_finished(work, sid):
+        if work_files.scene_finished(work, sid):
             for kind in ("agents", "tracks", "cameras"):
                 pq.read_table(work / f"{sid}.{kind}.parquet")   # complete, or the marker lies
-    assert not pipeline.scene_finished(work, "s0001"), "killed mid-scene, yet marked finished"
+    assert not work_files.scene_finished(work, "s0001"), "killed mid-scene, yet marked finished"
     resumed = generate(copy.deepcopy(FAKE_CONFIG), out, progress=False)
     fresh = generate(copy.deepcopy(FAKE_CONFIG), tmp_path / "fresh", progress=False)
     assert resumed == fresh and not work.exists()

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-import oostraj_bench.generators.pipeline as pipeline
-from oostraj_bench.generators.pipeline import generate, work_dir
+import oostraj_bench.generators.work_files as work_files
+from oostraj_bench.generators.pipeline import generate
+from oostraj_bench.generators.work_files import work_dir
 from oostraj_bench.infra.errors import ConfigError, GenerationError
 
 FILES = ("agents.parquet", "tracks.parquet", "cameras.parquet", "dataset.json")
@@ -22,7 +23,7 @@ FILES = ("agents.parquet", "tracks.parquet", "cameras.parquet", "dataset.json")
 def test_a_failed_run_keeps_its_scenes_and_resumes(tiny_config: dict, tiny_dataset: Path, tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "data"
-    real = pipeline.run_scene
+    real = work_files.run_scene
     calls: list[int] = []
 
     def flaky(cfg, index):
@@ -31,13 +32,13 @@ def test_a_failed_run_keeps_its_scenes_and_resumes(tiny_config: dict, tiny_datas
             raise GenerationError("scene s0002 (seed 1): sumo failed (seed 1): simulated crash")
         return real(cfg, index)
 
-    monkeypatch.setattr(pipeline, "run_scene", flaky)
+    monkeypatch.setattr(work_files, "run_scene", flaky)
     with pytest.raises(GenerationError, match="scene s0002"):
         generate(copy.deepcopy(tiny_config), out, progress=False)
     assert not out.exists(), "no partial dataset"
     work = work_dir(out)
     assert sorted(p.name for p in work.glob("*.json")) == ["config.json", "s0000.json", "s0001.json"]
-    monkeypatch.setattr(pipeline, "run_scene", lambda cfg, index: (calls.append(index), real(cfg, index))[1])
+    monkeypatch.setattr(work_files, "run_scene", lambda cfg, index: (calls.append(index), real(cfg, index))[1])
     calls.clear()
     generate(copy.deepcopy(tiny_config), out, progress=False)
     assert calls == [2], "only the missing scene runs again"

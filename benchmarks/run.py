@@ -32,7 +32,8 @@ def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
     from oostraj_bench.generators.scene_plan import scene_seed
     from oostraj_bench.generators.scene_tables import scene_tables
     from oostraj_bench.generators.task_config import parse_config
-    from oostraj_bench.generators.sumo_grid import build_scenario, record, step_bare
+    from oostraj_bench.generators.sumo_grid import record, step_bare
+    from oostraj_bench.generators.sumo_scenario import build_scenario
     from oostraj_bench.data.schema import table_from_columns
     from oostraj_bench.data.storage import parquet_bytes
     from oostraj_bench.data.tasks import read_task_config

@@ -151,7 +151,7 @@ def place_static_camera(junctions: np.ndarray, cfg: CameraConfig, rng: np.random
 
 def grid_junctions(grid_number: int, grid_length: float) -> np.ndarray:
     """The junctions (J, 2) metres of a SUMO grid of ``grid_number`` x ``grid_number`` junctions
-    ``grid_length`` apart, as :func:`generators.sumo_grid.build_scenario` builds it (outer streets
+    ``grid_length`` apart, as :func:`generators.sumo_scenario.build_scenario` builds it (outer streets
     of half a block, so the first junction is at half a block from the origin), sorted by x, then y."""
     c = grid_length / 2 + grid_length * np.arange(grid_number)
     return np.stack(np.meshgrid(c, c, indexing="ij"), axis=-1).reshape(-1, 2)

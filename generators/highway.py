@@ -31,7 +31,7 @@ from oostraj_bench.infra.config import require
 from oostraj_bench.infra.errors import GenerationError
 
 from oostraj_bench.generators.recorded import RecordedTracks, carrier_stopped_fraction
-from oostraj_bench.generators.sumo_grid import MIN_STEP_S
+from oostraj_bench.generators.sumo_config import MIN_STEP_S
 
 #: highway-env's lane width (``AbstractLane.DEFAULT_WIDTH``, m): the widest truck that fits a lane.
 LANE_WIDTH_M = 4.0

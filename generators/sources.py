@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping
 
 from oostraj_bench.infra.config import from_dict, require
 
-from oostraj_bench.generators import highway, sumo_grid
+from oostraj_bench.generators import highway, sumo_config, sumo_grid
 from oostraj_bench.generators.recorded import RecordedTracks
 
 #: Every camera mode of :class:`generators.camera_rig.CameraConfig`.
@@ -83,7 +83,7 @@ def _registry(*sources: SceneSource) -> Mapping[str, SceneSource]:
 
 #: The registered scene sources, by ``[task] source``, in the order their tables are checked.
 SOURCES: Mapping[str, SceneSource] = _registry(
-    SceneSource("sumo", "sumo", sumo_grid.SumoGridConfig, sumo_grid.record_scene,
+    SceneSource("sumo", "sumo", sumo_config.SumoGridConfig, sumo_grid.record_scene,
                 stored_keys=("grid_number", "grid_length", "lanes", "duration_s", "warmup_s", "step_s",
                              "pedestrian_period_s", "vehicle_period_s")),
     SceneSource("highway-env", "highway", highway.HighwayConfig, highway.record_scene,

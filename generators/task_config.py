@@ -69,7 +69,7 @@ class GenerationConfig:
     """A parsed, validated synthetic-task config.
 
     ``scene``: the config of the task's scene source (:func:`source`), e.g. a
-    :class:`generators.sumo_grid.SumoGridConfig` for ``task.source = "sumo"``.
+    :class:`generators.sumo_config.SumoGridConfig` for ``task.source = "sumo"``.
     """
 
     task: TaskSection
@@ -102,7 +102,7 @@ class GenerationConfig:
 
     @property
     def sumo(self) -> Any:
-        """The ``[sumo]`` config (:class:`generators.sumo_grid.SumoGridConfig`), None for another source."""
+        """The ``[sumo]`` config (:class:`generators.sumo_config.SumoGridConfig`), None for another source."""
         return self.table("sumo")
 
     @property

@@ -9,16 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oostraj_bench.generators import sumo_grid
-from oostraj_bench.generators.sumo_grid import (
-    CARRIER_ID,
-    RecordedTracks,
-    ScenarioFiles,
-    SumoGridConfig,
-    build_scenario,
-    junction_positions,
-    record,
-)
+from oostraj_bench.generators import sumo_carrier, sumo_config, sumo_grid
+from oostraj_bench.generators.sumo_grid import record
+from oostraj_bench.generators.recorded import RecordedTracks
+from oostraj_bench.generators.sumo_carrier import CARRIER_ID
+from oostraj_bench.generators.sumo_scenario import ScenarioFiles, build_scenario, junction_positions
+from oostraj_bench.generators.sumo_config import SumoGridConfig
 from oostraj_bench.infra.config import from_dict
 from oostraj_bench.infra.errors import ConfigError, GenerationError
 
@@ -141,7 +137,7 @@ def test_inner_streets_and_walk(carried: tuple[ScenarioFiles, RecordedTracks]) -
     ends = {e.get("id"): (e.get("from"), e.get("to")) for e in root.iter("edge") if e.get("from")}
     fringe = {j.get("id") for j in root.iter("junction") if j.get("fringe") == "outer"}
     with sumo_grid._simulation(files, CFG, 1) as traci:
-        streets = sumo_grid._inner_streets(traci)
+        streets = sumo_carrier.inner_streets(traci)
     assert len(streets.edges) == 2 * 2 * 3 * 2  # 12 block sides per direction, 2 directions
     for e in streets.edges:
         assert not set(ends[e]) & fringe
@@ -149,7 +145,7 @@ def test_inner_streets_and_walk(carried: tuple[ScenarioFiles, RecordedTracks]) -
         for n in streets.successors[e]:
             assert ends[n][0] == ends[e][1] and ends[n][1] != ends[e][0], (e, n)
     rng = np.random.default_rng([1, 7])
-    route = sumo_grid._carrier_route(streets, rng, 2000.0, 1)
+    route = sumo_carrier.carrier_route(streets, rng, 2000.0, 1)
     assert sum(streets.length[e] for e in route[1:]) >= 2000.0
     assert all(b in streets.successors[a] for a, b in zip(route, route[1:]))
 
@@ -157,16 +153,16 @@ def test_inner_streets_and_walk(carried: tuple[ScenarioFiles, RecordedTracks]) -
 def test_failures_name_the_key(carried: tuple[ScenarioFiles, RecordedTracks],
                                monkeypatch: pytest.MonkeyPatch) -> None:
     files, _ = carried
-    empty = sumo_grid._Streets(edges=(), lanes={}, length={}, speed={}, successors={})
+    empty = sumo_carrier.Streets(edges=(), lanes={}, length={}, speed={}, successors={})
     with monkeypatch.context() as m:
-        m.setattr(sumo_grid, "_inner_streets", lambda traci: empty)
+        m.setattr(sumo_carrier, "inner_streets", lambda traci: empty)
         with pytest.raises(GenerationError, match=r"^sumo\.carrier_s: .*\(seed 4\)$") as info:
             record(files, CFG, 4)
     assert "\n" not in str(info.value)
-    dead_end = sumo_grid._Streets(edges=("AB",), lanes={"AB": ("AB_1",)}, length={"AB": 80.0},
+    dead_end = sumo_carrier.Streets(edges=("AB",), lanes={"AB": ("AB_1",)}, length={"AB": 80.0},
                                   speed={"AB": 13.89}, successors={"AB": ()})
     with pytest.raises(GenerationError, match=r"^sumo\.carrier_s: .*AB.*\(seed 9\)$"):
-        sumo_grid._carrier_route(dead_end, np.random.default_rng(0), 100.0, 9)
+        sumo_carrier.carrier_route(dead_end, np.random.default_rng(0), 100.0, 9)
 
 
 def test_carrier_scheduled_again_while_it_cannot_get_on(tmp_path: Path,
@@ -175,7 +171,7 @@ def test_carrier_scheduled_again_while_it_cannot_get_on(tmp_path: Path,
     # again on a new route; one that never gets on fails the scene with a one-line error.
     cfg = SumoGridConfig(grid_number=2, duration_s=5.0, warmup_s=5.0, carrier_s=5.0)
     files = build_scenario(cfg, 3, tmp_path)
-    real = sumo_grid._add_carrier
+    real = sumo_carrier.add_carrier
     attempts: list[int] = []
 
     def stuck_until(last: int) -> object:
@@ -188,12 +184,12 @@ def test_carrier_scheduled_again_while_it_cannot_get_on(tmp_path: Path,
                                   depart="1000")
         return add
 
-    monkeypatch.setattr(sumo_grid, "_add_carrier", stuck_until(2))
+    monkeypatch.setattr(sumo_carrier, "add_carrier", stuck_until(2))
     tr = record(files, cfg, 3)
     assert attempts == [0, 1, 2]
     assert np.array_equal(tr.row_frame[_own(tr)], np.arange(tr.n_frames))
     attempts.clear()
-    monkeypatch.setattr(sumo_grid, "_add_carrier", stuck_until(99))
+    monkeypatch.setattr(sumo_carrier, "add_carrier", stuck_until(99))
     not_on = r"^sumo\.carrier_s: .*not on the network.*\(seed 3\)$"
     with pytest.raises(GenerationError, match=not_on):
         record(files, cfg, 3)
@@ -268,13 +264,13 @@ def test_a_carrier_stopped_too_long_is_given_another_route(carried: tuple[Scenar
         calls.append(k.get("route", a[3] if len(a) > 3 else 0))
         out = real(*a, **k)
         own = out.row_agent == out.carrier
-        return sumo_grid.RecordedTracks(**{**out.__dict__, "x": np.where(own, 0.0, out.x),
+        return RecordedTracks(**{**out.__dict__, "x": np.where(own, 0.0, out.x),
                                            "y": np.where(own, 0.0, out.y)})
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(sumo_grid, "record", parked)
         with pytest.raises(GenerationError, match=r"^sumo\.carrier_max_stopped: the carrier was stopped") as e:
             sumo_grid.record_scene(strict, 1, "s0000")
-    assert "\n" not in str(e.value) and calls == list(range(sumo_grid.MAX_CARRIER_ROUTES))
+    assert "\n" not in str(e.value) and calls == list(range(sumo_config.MAX_CARRIER_ROUTES))
     for bad in (0.0, 1.5, "x"):
         with pytest.raises(ConfigError, match=r"^sumo\.carrier_max_stopped: expected a fraction in \(0, 1\]"):
             SumoGridConfig(duration_s=20.0, carrier_s=30.0, carrier_max_stopped=bad)

@@ -7,17 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oostraj_bench.generators import sources, sumo_grid
-from oostraj_bench.generators.sumo_grid import (
-    RecordedTracks,
-    ScenarioFiles,
-    SumoGridConfig,
-    build_scenario,
-    junction_positions,
-    net_bounds,
-    record,
-    step_bare,
-)
+from oostraj_bench.generators import sources, sumo_grid, sumo_scenario
+from oostraj_bench.generators.sumo_grid import record, step_bare
+from oostraj_bench.generators.recorded import RecordedTracks
+from oostraj_bench.generators.sumo_scenario import ScenarioFiles, build_scenario, junction_positions, net_bounds
+from oostraj_bench.generators.sumo_config import SumoGridConfig
 from oostraj_bench.generators.workers import scene_temp_prefix
 from oostraj_bench.infra.config import from_dict
 from oostraj_bench.infra.errors import ConfigError, GenerationError
@@ -224,7 +218,7 @@ def test_tool_failure_is_generation_error(
     tool = home / "bin" / "netgenerate"
     tool.write_text("#!/bin/sh\necho 'Error: something went wrong' >&2\nexit 1\n")
     tool.chmod(0o755)
-    monkeypatch.setattr(sumo_grid, "_sumo_home", lambda: home)
+    monkeypatch.setattr(sumo_scenario, "sumo_home", lambda: home)
     with pytest.raises(GenerationError, match=r"netgenerate.*seed 7.*something went wrong"):
         build_scenario(CFG, 7, tmp_path / "work")
 

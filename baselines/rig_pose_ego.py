@@ -8,7 +8,7 @@ does for a pole, it does for the mount:
 1. The **mount** (height, pitch, focal length and principal point, forward offset and yaw offset
    from the ego's heading) is read off the training windows' true cameras (training truth, as the
    target's boxes are) against the ego's poses estimated from its own signals
-   (:func:`~baselines.ego_pinhole.ego_world_poses`): medians over every observed frame of every
+   (:func:`~oostraj_bench.baselines.ego_geometry.ego_world_poses`): medians over every observed frame of every
    training window, where the ego's GPS errors average out. EgoPinhole fits the same mount to
    (GPS, box) pairs, where the agents' GPS noise biases it (its height and focal length come out
    a few percent off).
@@ -17,7 +17,7 @@ does for a pole, it does for the mount:
    on the last pose, driven at its own speed profile or at the held speed.
 3. The **target** is treated as the reference treats it: RTS smoothing with the GPS noise learned
    from the training tracks, a motion model per agent type, typical-size 3D boxes through the
-   per-frame cameras, clipped as EgoPinhole clips them (:func:`~baselines.ego_pinhole.track_boxes`:
+   per-frame cameras, clipped as EgoPinhole clips them (:func:`~oostraj_bench.baselines.ego_geometry.track_boxes`:
    a box larger than the image is mostly outside it, and through an estimated moving camera its
    size is where the pose error shows most). The plan's timing and each type's motion are chosen
    together by the lowest mean training SUM through these estimated cameras (not the true ones:
@@ -41,7 +41,8 @@ from oostraj_bench.evaluation import metrics as M
 from oostraj_bench.evaluation.reference import ANY_TYPE, CANDIDATES, Motion, smooth_tracks
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 
-from oostraj_bench.baselines.ego_pinhole import EgoPinhole, EgoRig, check_ego_inputs, ego_cameras, ego_world_poses, track_boxes
+from oostraj_bench.baselines.ego_pinhole import EgoPinhole, check_ego_inputs
+from oostraj_bench.baselines.ego_geometry import EgoRig, ego_cameras, ego_world_poses, track_boxes
 from oostraj_bench.baselines.geometric import polynomial_smooth
 from oostraj_bench.baselines.image_geometry import linear_velocity
 from oostraj_bench.baselines.rig_geometry import decompose_cameras

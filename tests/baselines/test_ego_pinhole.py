@@ -15,20 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from oostraj_bench.baselines.ego_pinhole import (
-    retime_plan,
-    FOOT_REACH,
-    EgoPinhole,
-    backproject_feet,
-    compose_plan,
-    correct_poses,
-    dead_reckon,
-    ego_cameras,
-    ego_world_poses,
-    foot_residuals,
-    project_ground,
-    rigid_align,
-)
+from oostraj_bench.baselines.ego_pinhole import EgoPinhole, foot_residuals
+from oostraj_bench.baselines.ego_geometry import (FOOT_REACH, backproject_feet, compose_plan, correct_poses,
+                                                  dead_reckon, ego_cameras, ego_world_poses, project_ground,
+                                                  retime_plan, rigid_align)
 from oostraj_bench.evaluation import metrics as M
 from oostraj_bench.geometry.camera import box_corners, box_feet, look_rotation, project_boxes
 from oostraj_bench.evaluation.protocol import validate_prediction
@@ -455,7 +445,7 @@ def test_auto_timing_picks_the_held_speed_where_the_plan_runs_ahead() -> None:
 def test_boxes_are_kept_where_a_target_can_be() -> None:
     """A box larger than the image (a target beside the camera plane) is shrunk to the image's size
     about its centre, and a centre outside the extended plane is pulled onto it."""
-    from oostraj_bench.baselines.ego_pinhole import finite_boxes
+    from oostraj_bench.baselines.ego_geometry import finite_boxes
 
     box = np.array([[100.0, 50.0, 4000.0, 100.0], [5000.0, -3000.0, 10.0, 20.0], [np.nan, 1.0, 2.0, 3.0]])
     out = finite_boxes(box.copy(), (W, H))

@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from oostraj_bench.baselines.ego_pinhole import EgoPinhole, ego_world_poses, retime_plan
+from oostraj_bench.baselines.ego_pinhole import EgoPinhole
+from oostraj_bench.baselines.ego_geometry import ego_world_poses, retime_plan
 from oostraj_bench.baselines.rig_pose import RigPose
 from oostraj_bench.baselines.rig_geometry import decompose_cameras
 from oostraj_bench.baselines.rig_pose_ego import mount_from_cameras

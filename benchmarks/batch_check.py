@@ -6,7 +6,7 @@ The model is fitted once; then, on the same fitted model, alternately (``--repea
 
 - *without* the check: ``predict`` on the test windows, validation, scoring (1,000 bootstrap
   resamples), as the harness did before the check;
-- *with* it: :func:`oostraj_bench.evaluation.harness.predict_per_window` (a deep copy of the model, the
+- *with* it: :func:`oostraj_bench.evaluation.per_window.predict_per_window` (a deep copy of the model, the
   shuffled full ``predict``, un-shuffling, the sampled windows predicted alone one after the
   other), validation, the same scoring.
 
@@ -38,7 +38,7 @@ TARGET = 1.10
 
 
 def _without_check(task, model, spec: str, n_boot: int) -> float:
-    from oostraj_bench.evaluation.harness import read_only
+    from oostraj_bench.evaluation.task_data import read_only
     from oostraj_bench.evaluation.protocol import validate_prediction
     from oostraj_bench.evaluation.scoring import score
 
@@ -49,7 +49,7 @@ def _without_check(task, model, spec: str, n_boot: int) -> float:
 
 
 def _with_check(task, model, spec: str, n_boot: int) -> tuple[float, dict]:
-    from oostraj_bench.evaluation.harness import predict_per_window
+    from oostraj_bench.evaluation.per_window import predict_per_window
     from oostraj_bench.evaluation.scoring import score
 
     t0 = time.perf_counter()
@@ -61,7 +61,8 @@ def _with_check(task, model, spec: str, n_boot: int) -> tuple[float, dict]:
 def bench(data: Path, repeats: int = 5, n_boot: int = 1000) -> dict[str, float]:
     """The timings (seconds) and ratios of one benchmark run on the dataset ``data``."""
     from oostraj_bench.infra.config import load_config_file
-    from oostraj_bench.evaluation.harness import fit_model, load_task
+    from oostraj_bench.evaluation.fitting import fit_model
+    from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task(None, data=data, progress=False)
     config = {**load_config_file(CONFIG), "progress": False}

@@ -17,7 +17,7 @@ from oostraj_bench.baselines.rig_pose import RigPose
 from oostraj_bench.baselines.rig_geometry import decompose_cameras, projections
 from oostraj_bench.baselines.rig_pose_ego import moving_boxes
 from oostraj_bench.evaluation import metrics as M
-from oostraj_bench.evaluation.harness import load_task
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.evaluation.reference import predict_with_cameras
 
 

@@ -89,7 +89,7 @@ def bench_equal_budget(minutes: float, n_test: int = 500) -> dict[str, float]:
     import numpy as np
 
     from oostraj_bench.baselines.learned import OOSTraj
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.scoring import score
 
     task = load_task("synth-urban-static-v1", workers=2)
@@ -111,7 +111,7 @@ def bench_equal_budget(minutes: float, n_test: int = 500) -> dict[str, float]:
 def bench_rig_pose(path: str) -> dict[str, float]:
     """RigPose's fit and test prediction on the dataset at ``path``: seconds and windows per second."""
     from oostraj_bench.baselines.rig_pose import RigPose
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task(None, data=path, progress=False)
     model = RigPose()

@@ -1,18 +1,21 @@
 """oostraj-bench: the benchmark suite for out-of-sight trajectory prediction.
 
-The library is layered, each layer importing only those below it (``tests/test_layout.py``):
+The package is layered, each layer reaching only those below it, by import or by dotted name
+(``tests/test_layout.py``: every import at any depth, every entry point, no circles):
 
 - ``infra``: atomic writes, errors, config parsing, names, progress, safe unpickling;
 - ``geometry``: pinhole cameras, homographies, the sensor noise models;
-- ``data``: the schema, storage and identity of datasets, tasks, and the windows cut from them;
+- ``data``: the schema, storage and identity of datasets, task specs, and the windows cut from them;
 - ``datasets``: the real-data importers (Vi-Fi, JRDB, the paper's pickles) and the export;
-- ``evaluation``: the model protocol, metrics, scoring, the harness, records, plans;
+- ``generators`` (installed from ``generators/``): the synthetic scene sources and the pipeline;
+- ``evaluation``: the task catalogue, the model protocol, metrics, scoring, the harness, records, plans;
+- ``baselines`` (installed from ``baselines/``): the floors, the geometric and the learned models;
 - ``board``: the leaderboard, the paper's tables, figures;
 - ``cli`` and ``migrate``: the application.
 
-The generators and the baselines are installed as ``oostraj_bench.generators`` and
-``oostraj_bench.baselines``; the library never imports them at module scope (tasks name their
-data producer, and submissions their class, by dotted path). The names a submitter needs are
+The library reaches the generators and the baselines only by dotted names resolved when used (a
+task names its data producer, a submission its class), never by an import statement, so that
+importing it imports neither SUMO nor torch. The names a submitter needs are
 importable from here (lazily): ``Inputs``, ``Truth``, ``WindowSet``, ``WindowSpec``,
 ``Prediction``, ``Model``, ``load_inputs``, ``read_dataset``, ``load_task``, ``evaluate``.
 """
@@ -24,7 +27,7 @@ _PUBLIC = {
     "WindowSet": "oostraj_bench.data.samples", "WindowSpec": "oostraj_bench.data.samples",
     "Prediction": "oostraj_bench.evaluation.protocol", "Model": "oostraj_bench.evaluation.protocol",
     "load_inputs": "oostraj_bench.evaluation.submission", "read_dataset": "oostraj_bench.data.storage",
-    "load_task": "oostraj_bench.evaluation.harness", "evaluate": "oostraj_bench.evaluation.harness",
+    "load_task": "oostraj_bench.evaluation.task_data", "evaluate": "oostraj_bench.evaluation.harness",
 }
 
 __all__ = ["__version__", *_PUBLIC]

@@ -64,7 +64,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.config import load_config_file
-    from oostraj_bench.evaluation.harness import evaluate_and_write, load_task
+    from oostraj_bench.evaluation.harness import evaluate_and_write
+    from oostraj_bench.evaluation.task_data import load_task
 
     if (args.model is None) == (args.checkpoint is None) and args.model is None:
         raise ConfigError("evaluate: give --model module:Class, or --checkpoint DIR from 'oostraj train'")
@@ -105,7 +106,8 @@ def _free_or_replaceable(out: str, overwrite: bool, what: str) -> None:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.config import load_config_file
-    from oostraj_bench.evaluation.harness import load_task, train
+    from oostraj_bench.evaluation.fitting import train
+    from oostraj_bench.evaluation.task_data import load_task
 
     config = load_config_file(args.config) if args.config else {}
     _writable_output(args.out, "--out", directory=True)
@@ -279,7 +281,8 @@ def _check_cache(task_id: str | None, data: str | None) -> None:
 
 
 def _cmd_reference(args: argparse.Namespace) -> int:
-    from oostraj_bench.evaluation.harness import evaluate_reference, load_task
+    from oostraj_bench.evaluation.harness import evaluate_reference
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.results import write_record
 
     _writable_results(args.results)
@@ -291,7 +294,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_inputs(args: argparse.Namespace) -> int:
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.submission import export_inputs
 
     if Path(args.out).suffix != ".npz":
@@ -311,7 +314,8 @@ def _cmd_export_inputs(args: argparse.Namespace) -> int:
 
 
 def _cmd_score(args: argparse.Namespace) -> int:
-    from oostraj_bench.evaluation.harness import load_task, score_predictions
+    from oostraj_bench.evaluation.harness import score_predictions
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.results import write_record
 
     _writable_results(args.results)

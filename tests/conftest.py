@@ -42,7 +42,7 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_task(tiny_dataset: Path):
     """The tiny SUMO dataset's windows (``tiny-test``), cut once for the session."""
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
 
     return load_task("tiny-test", data=tiny_dataset, progress=False)
 

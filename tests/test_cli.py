@@ -79,7 +79,7 @@ def test_record_timing_is_what_fit_and_predict_took(tmp_path: Path) -> None:
     import time
 
     from hand_data import Agent, write_hand_dataset
-    from oostraj_bench.evaluation.harness import TaskData
+    from oostraj_bench.evaluation.task_data import TaskData
     from oostraj_bench.evaluation.harness import evaluate as harness_evaluate
     from oostraj_bench.data.storage import read_dataset
     from oostraj_bench.data.samples import WindowSpec

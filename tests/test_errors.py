@@ -19,7 +19,7 @@ from conftest import synthetic_dataset
 from oostraj_bench.evaluation.bootstrap import cluster_bootstrap
 from oostraj_bench.cli import main
 from oostraj_bench.infra.errors import ConfigError, DataError, ModelError
-from oostraj_bench.evaluation.harness import load_task
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.evaluation.protocol import Prediction, call_model, validate_prediction
 from oostraj_bench.data.storage import read_dataset, write_dataset
 from oostraj_bench.evaluation.submission import export_inputs, load_inputs, read_predictions

@@ -3,7 +3,7 @@
 The fits run one after the other in this process (``workers = 1``), side by side in worker
 processes (``workers > 1``), or as Ray tasks (``backend = "ray"``: on the cluster that
 ``ray_address`` names, else on a loopback-only local Ray with ``workers`` CPUs). Whatever runs
-them, every fit has torch pinned to ``threads`` intra-op threads (:func:`~oostraj_bench.evaluation.harness.torch_threads`), and the
+them, every fit has torch pinned to ``threads`` intra-op threads (:func:`~oostraj_bench.evaluation.threads.torch_threads`), and the
 driver writes each record as its fit returns: the records do not depend on the backend or the
 number of workers, apart from their timings, peak memory and date (tested). A stopped run loses
 only the fits in flight; run it again to resume.
@@ -66,9 +66,10 @@ def has_record(path: Path, task_hash: str) -> bool:
 
 
 def fit_job(task: Any, job: PlanJob, settings: FitSettings) -> ResultRecord:
-    """Fit and score one job on ``task`` (its :class:`~oostraj_bench.evaluation.harness.TaskData`),
+    """Fit and score one job on ``task`` (its :class:`~oostraj_bench.evaluation.task_data.TaskData`),
     with torch on ``settings.threads`` threads; the record notes that count (``extra.torch_threads``)."""
-    from oostraj_bench.evaluation.harness import evaluate, torch_threads
+    from oostraj_bench.evaluation.harness import evaluate
+    from oostraj_bench.evaluation.threads import torch_threads
 
     with torch_threads(settings.threads):
         rec = evaluate(task, job.model, job.config, seed=job.seed, name=job.name, n_boot=settings.n_boot,
@@ -79,7 +80,7 @@ def fit_job(task: Any, job: PlanJob, settings: FitSettings) -> ResultRecord:
 @functools.lru_cache(maxsize=1)
 def _task_in_worker(task_id: str, data: str | None) -> Any:
     """A worker's task, loaded once for the run of jobs on it (the jobs come task by task)."""
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
 
     return load_task(task_id, data=data, progress=False)
 
@@ -223,7 +224,7 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
         checkpoints, keep: keep the seed-0 models of the entries named in ``keep`` under
             ``checkpoints`` (:func:`plan_jobs`); with Ray, every worker must see that directory.
     """
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.infra.progress import progress_bar
 
     data = data or {}

@@ -84,7 +84,7 @@ def test_calibrated_pinhole_learns_the_rig_and_is_exact_without_noise(tmp_path: 
 
 def test_kalman_learns_the_noise_and_smooths(tmp_path: Path, tiny_dataset: Path) -> None:
     from oostraj_bench.baselines.kalman import KalmanHomography, fix_interval
-    from oostraj_bench.evaluation.harness import load_task
+    from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task("tiny-test", data=tiny_dataset, progress=False)
     model = KalmanHomography()

@@ -119,7 +119,8 @@ def test_floors_ignore_the_target_sensor_and_predict_each_window_alone(windows, 
 
 
 def test_floors_run_through_the_harness(tmp_path: Path, tiny_dataset: Path) -> None:
-    from oostraj_bench.evaluation.harness import evaluate, load_task
+    from oostraj_bench.evaluation.harness import evaluate
+    from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task("tiny-test", data=tiny_dataset, progress=False)
     for spec in ("baselines.constant:MeanBox", "baselines.constant:ContextMean"):

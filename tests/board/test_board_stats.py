@@ -12,7 +12,7 @@ import pytest
 from conftest import synthetic_dataset
 from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.evaluation.bootstrap import paired_cluster_bootstrap
-from oostraj_bench.evaluation.harness import load_task
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.board.rows import group_rows
 from oostraj_bench.board.marks import BELOW_FLOOR, TIED, row_marks
 from oostraj_bench.board.markdown import render_markdown

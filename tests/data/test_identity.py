@@ -15,7 +15,8 @@ import pytest
 from conftest import synthetic_dataset
 from oostraj_bench.cli import main
 from oostraj_bench.infra.errors import DataError, ModelError, ScoringError, TaskError
-from oostraj_bench.evaluation.harness import evaluate, load_task
+from oostraj_bench.evaluation.harness import evaluate
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.data.identity import data_digest, dataset_identity
 from oostraj_bench.board.rows import group_rows
 from oostraj_bench.board.markdown import render_markdown

@@ -209,7 +209,8 @@ def test_vifi_unknown_sensor_tags_are_skipped_and_counted(tmp_path: Path, capsys
 
 def test_vifi_camera_pose_gives_a_static_camera_and_the_reference_runs(tmp_path: Path, capsys) -> None:
     from oostraj_bench.geometry.camera import project_points
-    from oostraj_bench.evaluation.harness import evaluate_reference, load_task
+    from oostraj_bench.evaluation.harness import evaluate_reference
+    from oostraj_bench.evaluation.task_data import load_task
 
     cam = vifi_camera()
     root = tmp_path / "vifi"

@@ -127,7 +127,8 @@ def test_the_run_seed_never_moves_the_intervals_and_old_records_say_theirs(tmp_p
     from oostraj_bench.data.storage import read_dataset
     from oostraj_bench.data.samples import WindowSpec
     from oostraj_bench.data.windows import build_windows
-    from oostraj_bench.evaluation.harness import DEFAULT_BOOTSTRAP_SEED, TaskData, evaluate
+    from oostraj_bench.evaluation.harness import DEFAULT_BOOTSTRAP_SEED, evaluate
+    from oostraj_bench.evaluation.task_data import TaskData
     from oostraj_bench.evaluation.results import read_record, write_record
 
     ids = [f"s{k:04d}" for k in range(6)]  # 5 test scenes whose targets sit at different places

@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 
 from conftest import synthetic_dataset
-from oostraj_bench.evaluation import harness
+from oostraj_bench.evaluation import harness, per_window
 from oostraj_bench.cli import main
 from oostraj_bench.infra.errors import ModelError
-from oostraj_bench.evaluation.harness import check_sample, evaluate, load_task, predict_per_window, shuffled_order
+from oostraj_bench.evaluation.harness import evaluate
+from oostraj_bench.evaluation.per_window import check_sample, predict_per_window, shuffled_order
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.evaluation.scoring import score
 from oostraj_bench.data.storage import read_dataset, write_dataset
@@ -198,7 +200,7 @@ def test_a_model_that_depends_on_the_batch_is_refused_naming_the_window(task, da
     found = re.search(rf"window ({ID}) predicted alone differs from its prediction in the batch by ([0-9.e+-]+) px", err)
     assert found, err
     assert found.group(1) in set(task.test.inputs.window_id.astype(str))
-    assert float(found.group(2)) > harness.BATCH_TOLERANCE_PX and "per-window protocol" in err
+    assert float(found.group(2)) > per_window.BATCH_TOLERANCE_PX and "per-window protocol" in err
     assert out == "" and not (tmp_path / "r").exists()
 
 
@@ -207,8 +209,8 @@ def test_a_model_that_depends_on_the_batch_is_refused_naming_the_window(task, da
 def test_a_per_window_model_passes_and_says_so_in_its_record(task, model: str) -> None:
     rec = evaluate(task, model, n_boot=20)
     p = rec.extra["protocol"]
-    assert p["shuffled"] is True and p["batch_checked"] == min(harness.BATCH_CHECK_WINDOWS, len(task.test)) == 12
-    assert 0.0 <= p["max_batch_diff_px"] <= harness.BATCH_TOLERANCE_PX and p["check_wall_s"] >= 0
+    assert p["shuffled"] is True and p["batch_checked"] == min(per_window.BATCH_CHECK_WINDOWS, len(task.test)) == 12
+    assert 0.0 <= p["max_batch_diff_px"] <= per_window.BATCH_TOLERANCE_PX and p["check_wall_s"] >= 0
 
 
 def test_windows_go_to_predict_shuffled_and_are_scored_unshuffled(task) -> None:
@@ -443,11 +445,11 @@ def test_the_tolerance_is_a_thousandth_of_a_pixel_or_float32_rounding_far_from_t
     for level, delta, ok in ((600.0, 5e-4, True), (600.0, 2e-3, False), (50_000.0, 0.01, True), (50_000.0, 0.2, False)):
         pred = Prediction(np.full((B, T, 4), level), np.full((B, Tp, 4), level))
         if ok:
-            got = harness.check_batch_invariance(Offset(level, delta), "Offset", inputs, pred, sample)
+            got = per_window.check_batch_invariance(Offset(level, delta), "Offset", inputs, pred, sample)
             assert got["max_batch_diff_px"] == pytest.approx(delta, rel=1e-6)
         else:
             with pytest.raises(ModelError, match=rf"window {ID} predicted alone differs .* by [0-9.e-]+ px in denoised_box"):
-                harness.check_batch_invariance(Offset(level, delta), "Offset", inputs, pred, sample)
+                per_window.check_batch_invariance(Offset(level, delta), "Offset", inputs, pred, sample)
 
 
 def test_singles_run_on_one_torch_thread_and_the_setting_is_restored(task) -> None:

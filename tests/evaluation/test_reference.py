@@ -133,7 +133,8 @@ def _cat(a, b):
 
 
 def test_the_choice_is_made_from_train_only(synth) -> None:
-    from oostraj_bench.evaluation.harness import TaskData, evaluate_reference
+    from oostraj_bench.evaluation.harness import evaluate_reference
+    from oostraj_bench.evaluation.task_data import TaskData
 
     ds, base = synth
     train = _hand_windows(base, "still", noise_m=0.5)

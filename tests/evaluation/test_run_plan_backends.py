@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from oostraj_bench.evaluation.plan import parse_plan
-from oostraj_bench.evaluation.harness import torch_threads
+from oostraj_bench.evaluation.threads import torch_threads
 from oostraj_bench.evaluation.run_plan import run_plan
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.infra.ray_session import ray_address
@@ -176,7 +176,8 @@ def test_kept_checkpoints_score_exactly_their_records(tiny_dataset: Path, tmp_pa
     """``--keep OOSTraj`` keeps the seed-0 model; ``evaluate --checkpoint`` on it gives that
     record's scores exactly; records that exist without a checkpoint are refitted (so record and
     checkpoint are one model), and a rerun with both in place fits nothing."""
-    from oostraj_bench.evaluation.harness import evaluate, load_task
+    from oostraj_bench.evaluation.harness import evaluate
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.results import read_record
     from oostraj_bench.evaluation.run_plan import checkpoint_dir
 

@@ -45,7 +45,8 @@ def test_noise_levels() -> None:
 
 
 def test_oracle_is_near_exact_without_noise_and_beats_the_baselines(synth_path: Path, tiny_dataset: Path) -> None:
-    from oostraj_bench.evaluation.harness import evaluate, evaluate_reference, load_task
+    from oostraj_bench.evaluation.harness import evaluate, evaluate_reference
+    from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.reference import reference_predict
     from oostraj_bench.evaluation import metrics as M
     from oostraj_bench.geometry.noise import GpsNoiseConfig

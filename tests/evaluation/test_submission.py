@@ -11,7 +11,8 @@ import pytest
 
 from oostraj_bench.baselines.constant import SensorConstant
 from oostraj_bench.cli import main
-from oostraj_bench.evaluation.harness import evaluate, load_task
+from oostraj_bench.evaluation.harness import evaluate
+from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.evaluation.results import read_record
 
 

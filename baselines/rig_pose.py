@@ -3,8 +3,8 @@ cameras, the pose fitted per window to the context, and the true-camera referenc
 on top of that estimated camera.
 
 The gap between the geometric baselines and the true-camera reference is almost all camera
-(issue 15: CalibratedPinhole with the true camera scores 1.92 on static-v1, with its own camera
-12.10, the reference 1.14). So the camera is estimated with everything the task allows:
+(CalibratedPinhole with the true camera scored 1.92 on static-v1, with its own camera 12.10,
+the reference 1.14). So the camera is estimated with everything the task allows:
 
 1. ``fit`` reads the **rig** off the training windows' true cameras (their projection matrices
    are part of the training truth, as the target's boxes are): the intrinsics, the mount height,

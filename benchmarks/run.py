@@ -29,7 +29,7 @@ import numpy as np
 
 
 def bench_generation(n_scenes: int | None = None) -> dict[str, float]:
-    from oostraj_bench.generators.scene_plan import scene_seed
+    from oostraj_bench.generators.scene_draws import scene_seed
     from oostraj_bench.generators.scene_tables import scene_tables
     from oostraj_bench.generators.task_config import parse_config
     from oostraj_bench.generators.sumo_grid import record, step_bare
@@ -143,7 +143,7 @@ def bench_highway(n_scenes: int = 2, task: str = "synth-highway-ego-mini") -> di
     """Bare stepping against generation of ``n_scenes`` scenes of the highway ``task`` (its road,
     camera, ego inputs and noise): seconds, and their ratio."""
     from oostraj_bench.generators.highway import record_highway, step_bare_highway
-    from oostraj_bench.generators.scene_plan import scene_seed
+    from oostraj_bench.generators.scene_draws import scene_seed
     from oostraj_bench.generators.scene_tables import scene_tables
     from oostraj_bench.generators.task_config import parse_config
     from oostraj_bench.data.schema import table_from_columns
@@ -225,20 +225,20 @@ def bench_float_grid(task: str = "synth-urban-ego-v2-mini") -> dict[str, float]:
     from oostraj_bench.data.storage import parquet_bytes
     from oostraj_bench.data.tasks import read_task_config
     from oostraj_bench.evaluation.catalogue import default_registry
-    from oostraj_bench.generators.pipeline import plan_task
-    from oostraj_bench.generators.scene_tables import scene_plan, scene_tables
+    from oostraj_bench.generators.pipeline import draw_task
+    from oostraj_bench.generators.scene_tables import scene_draw, scene_tables
     from oostraj_bench.generators.task_config import parse_config
 
-    cfg, splits = plan_task(parse_config(read_task_config(default_registry().get(task))))
+    cfg, splits = draw_task(parse_config(read_task_config(default_registry().get(task))))
     index = int(splits["test"][0][1:])
-    plan = scene_plan(cfg, index)
+    draw = scene_draw(cfg, index)
     sid = f"s{index:04d}"
     t0 = time.perf_counter()
-    rec = cfg.source.record(cfg.scene, plan.sim_seed, sid)
+    rec = cfg.source.record(cfg.scene, draw.sim_seed, sid)
     t1 = time.perf_counter()
     rec = rec.on_grid()
     t2 = time.perf_counter()
-    cols = scene_tables(rec, cfg, sid, plan.sim_seed, plan=plan)
+    cols = scene_tables(rec, cfg, sid, draw.sim_seed, draw=draw)
     t3 = time.perf_counter()
     cols = {k: on_grid(k, cols[k]) for k in ("agents", "tracks", "cameras")}
     t4 = time.perf_counter()

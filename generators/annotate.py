@@ -33,7 +33,7 @@ from oostraj_bench.generators.buildings import (BuildingsConfig, blocked_fractio
 from oostraj_bench.generators.camera_rig import CameraConfig, ego_poses, pole_camera
 from oostraj_bench.generators.ego_plan import plans as ego_plans, true_odometry
 from oostraj_bench.generators.recorded import RecordedTracks
-from oostraj_bench.generators.scene_plan import WorldTransform
+from oostraj_bench.generators.scene_draws import WorldTransform
 
 #: Seed-sequence tags of the per-scene streams, next to the scene seed: ``default_rng([seed, tag])``
 #: (the agents' sensor noise uses ``[seed, agent index]``; the static pole draws from ``default_rng(seed)``).

@@ -44,7 +44,7 @@ from oostraj_bench.generators.output_lock import exclusive_output
 from oostraj_bench.generators.workers import sweep_scene_temporaries
 from oostraj_bench.infra.processes import Terminated, received_signals, sigterm_unwinds
 
-from oostraj_bench.generators.scene_plan import grid_centre, plan_scenes
+from oostraj_bench.generators.scene_draws import grid_centre, draw_scenes
 from oostraj_bench.generators.backends import BACKENDS, run_local, run_ray
 from oostraj_bench.generators.stored_config import normalized_config
 from oostraj_bench.generators.task_config import GenerationConfig, noise_config, parse_config
@@ -118,10 +118,10 @@ def generate(config: dict[str, Any], out: Path, workers: int = 1, progress: bool
 
 
 def camera_separation(cfg: GenerationConfig) -> dict[str, Any] | None:
-    """The closest val/test pole to a training pole of a planned task (``cfg.scenes``), in the
+    """The closest val/test pole to a training pole of a drawn task (``cfg.scenes``), in the
     street grid's frame under its quarter turns, as ``dataset.json`` keeps it (``extra``): the
     stored cameras are in per-scene frames where the world is transformed, so this is the only
-    place the figure can come from. None where the poles are not planned."""
+    place the figure can come from. None where the poles are not drawn up front."""
     poles = {p.split: [] for p in cfg.scenes}
     for p in cfg.scenes:
         if p.pole is not None:
@@ -161,19 +161,19 @@ def check_test_windows(meta: DatasetMeta, work: Path, spec: WindowSpec, seed: in
     check_task_windows(Dataset(meta, **tables(test)), spec, seed)
 
 
-def plan_task(cfg: GenerationConfig, test_seed: int | None = None) -> tuple[GenerationConfig, dict[str, list[str]]]:
+def draw_task(cfg: GenerationConfig, test_seed: int | None = None) -> tuple[GenerationConfig, dict[str, list[str]]]:
     """The task's scene ids ``sNNNN`` split into train/val/test (:func:`split_scenes`), and ``cfg``
-    with every scene's plan drawn (:func:`generators.scene_plan.plan_scenes`; ``test_seed``: a
+    with every scene's draw made (:func:`generators.scene_draws.draw_scenes`; ``test_seed``: a
     held-out seed that redraws the test scenes), as :func:`generate` runs them."""
     scene_ids = [synthetic_scene_id(i) for i in range(cfg.task.n_scenes)]
     splits = split_scenes(scene_ids, cfg.task.split_fractions)
-    plans = plan_scenes(cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed)
-    return dataclasses.replace(cfg, scenes=plans), splits
+    draws = draw_scenes(cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed)
+    return dataclasses.replace(cfg, scenes=draws), splits
 
 
 def dataset_meta(cfg: GenerationConfig, full: dict[str, Any], splits: dict[str, list[str]],
                  summaries: dict[str, dict[str, Any]], held_out: bool = False) -> DatasetMeta:
-    """The ``dataset.json`` of a planned task ``cfg`` (:func:`plan_task`) whose stored config is
+    """The ``dataset.json`` of a drawn task ``cfg`` (:func:`draw_task`) whose stored config is
     ``full`` (:func:`normalized_config`), from its scenes' summaries (scene id -> ``buildings``
     (B, 5) and simulator ``version``, in scene order; the first scene's version is the dataset's).
     ``held_out``: its test scenes come from a held-out seed (recorded, never the seed)."""
@@ -212,7 +212,7 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
         check_replaceable(out, is_dataset_dir, "a dataset")
     full = normalized_config(cfg, config)
     n = cfg.task.n_scenes
-    cfg, splits = plan_task(cfg, test_seed)
+    cfg, splits = draw_task(cfg, test_seed)
     scene_ids = [synthetic_scene_id(i) for i in range(n)]
     work = open_work(out, work_stamp(full, cfg), overwrite)
     todo = [i for i, sid in enumerate(scene_ids) if not scene_finished(work, sid)]

@@ -1,5 +1,5 @@
 """One scene, recorded and annotated: the simulator's recording (its scene source), the camera
-(a planned or seeded pole, or a vehicle carrying it), boxes, visibility and sensor noise, as
+(a drawn or seeded pole, or a vehicle carrying it), boxes, visibility and sensor noise, as
 schema tables (:func:`run_scene`)."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from oostraj_bench.generators.annotate import (CameraView, agents_columns, build
                                  sensor_readings, static_view, tracks_columns, transformed)
 from oostraj_bench.generators.camera_rig import CameraConfig, grid_junctions, junction_pole
 from oostraj_bench.generators.recorded import RecordedTracks
-from oostraj_bench.generators.scene_plan import ScenePlan, scene_seed
+from oostraj_bench.generators.scene_draws import SceneDraw, scene_seed
 from oostraj_bench.generators.visibility import visibility
 from oostraj_bench.generators.task_config import GenerationConfig
 
@@ -65,29 +65,29 @@ def ego_columns(rec: RecordedTracks, own: np.ndarray, cfg: GenerationConfig, see
                        cfg.camera.ego_plan_accel_mps2, seed, ego)
 
 
-def _planned_pole(junctions: np.ndarray, cfg: GenerationConfig, plan: ScenePlan) -> np.ndarray:
-    """The plan's pole (3,), once the scene's network (its ``junctions`` (J, 2), grid frame) is
-    checked to be the grid the pole was planned on."""
+def _drawn_pole(junctions: np.ndarray, cfg: GenerationConfig, draw: SceneDraw) -> np.ndarray:
+    """The draw's pole (3,), once the scene's network (its ``junctions`` (J, 2), grid frame) is
+    checked to be the grid the pole was drawn on."""
     want = grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length)
     got = np.asarray(junctions, dtype=np.float64).reshape(-1, 2)
     if got.shape != want.shape or not np.allclose(got, want, atol=0.05):
         raise GenerationError(f"camera: the network's {len(got)} junctions are not the {len(want)} of the grid "
                               f"the pole was placed on (camera.placement = {cfg.camera.placement!r})")
-    return np.asarray(plan.pole, dtype=np.float64)
+    return np.asarray(draw.pole, dtype=np.float64)
 
 
 def camera_view(rec: RecordedTracks, grid: np.ndarray, cfg: GenerationConfig, scene_id: str, seed: int,
-                ego: int | None, plan: ScenePlan | None) -> CameraView:
+                ego: int | None, draw: SceneDraw | None) -> CameraView:
     """The scene's camera on the rows it annotates (``rec`` in the scene's frame; ``grid`` (J, 2)
-    the junctions in the grid's own frame). Static: the plan's pole where it has one, else a
-    seeded junction corner (``default_rng(seed)``), moved by the plan's world transform. Moving:
+    the junctions in the grid's own frame). Static: the draw's pole where it has one, else a
+    seeded junction corner (``default_rng(seed)``), moved by the draw's world transform. Moving:
     on agent ``ego``, else the carrier :func:`carrier_index` picks; with ``camera.ego_inputs``
     its own signals join the ``cameras`` columns (:func:`ego_columns`)."""
     cam = cfg.camera
-    world = plan.world if plan is not None else None
+    world = draw.world if draw is not None else None
     if cam.mode == "static":
-        planned = plan is not None and plan.pole is not None
-        pole = _planned_pole(grid, cfg, plan) if planned else junction_pole(grid, cam, np.random.default_rng(seed))
+        drawn = draw is not None and draw.pole is not None
+        pole = _drawn_pole(grid, cfg, draw) if drawn else junction_pole(grid, cam, np.random.default_rng(seed))
         return static_view(len(rec.row_agent), pole if world is None else world.pose(pole), cam, scene_id)
     view = ego_view(rec, carrier_index(rec, cam, scene_id, seed) if ego is None else ego, cam, scene_id)
     if not cam.ego_inputs:
@@ -96,20 +96,20 @@ def camera_view(rec: RecordedTracks, grid: np.ndarray, cfg: GenerationConfig, sc
 
 
 def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed: int,
-                 ego: int | None = None, plan: ScenePlan | None = None) -> dict[str, Any]:
+                 ego: int | None = None, draw: SceneDraw | None = None) -> dict[str, Any]:
     """Camera, buildings, boxes, visibility and sensor noise for one recorded scene
     (the steps of :mod:`generators.annotate`).
 
     Returns schema columns for ``agents``, ``tracks`` and ``cameras``, and ``buildings`` (B, 5).
     With an ego camera the carrier vehicle (``ego``, or :func:`carrier_index`) leaves the agents,
-    and the scene is cut to the frames it is recorded in. ``plan``: the scene's pole (grid frame)
+    and the scene is cut to the frames it is recorded in. ``draw``: the scene's pole (grid frame)
     and world transform, where the task draws them up front; every position, heading and the
     camera are then in the transformed frame (boxes do not change).
     """
     grid = rec.junctions
-    if plan is not None and plan.world is not None:
-        rec = transformed(rec, plan.world)
-    view = camera_view(rec, grid, cfg, scene_id, seed, ego, plan)
+    if draw is not None and draw.world is not None:
+        rec = transformed(rec, draw.world)
+    view = camera_view(rec, grid, cfg, scene_id, seed, ego, draw)
     rows, cam = view.rows, cfg.camera
     corners, box, depth = project(rec, rows, cam.K, view.R, view.t)
     buildings, blocked = building_occlusion(rec.junctions, corners, box, view.centre, cfg.buildings, seed,
@@ -124,25 +124,25 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
             "cameras": view.cameras, "buildings": buildings}
 
 
-def scene_plan(cfg: GenerationConfig, index: int) -> ScenePlan:
-    """Scene ``index``'s plan: from ``cfg.scenes`` where :func:`generate` drew them, else the v1
-    plan (the task seed's simulator seed, the camera drawn by the scene)."""
+def scene_draw(cfg: GenerationConfig, index: int) -> SceneDraw:
+    """Scene ``index``'s draw: from ``cfg.scenes`` where :func:`generate` made them, else the v1
+    draw (the task seed's simulator seed, the camera drawn by the scene)."""
     if cfg.scenes:
         return cfg.scenes[index]
-    return ScenePlan(index, "", scene_seed(cfg.task.seed, index))
+    return SceneDraw(index, "", scene_seed(cfg.task.seed, index))
 
 
 def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], list[list[float]], str]:
     """Simulate and annotate scene ``index``; returns its tables, its buildings and the simulator's version."""
-    plan = scene_plan(cfg, index)
-    seed = plan.sim_seed
+    draw = scene_draw(cfg, index)
+    seed = draw.sim_seed
     scene_id = synthetic_scene_id(index)
     try:
         rec = cfg.source.record(cfg.scene, seed, scene_id)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
     grid = cfg.task.float_grid
-    cols = scene_tables(rec.on_grid() if grid else rec, cfg, scene_id, seed, plan=plan)
+    cols = scene_tables(rec.on_grid() if grid else rec, cfg, scene_id, seed, draw=draw)
     tables = {k: table_from_columns(k, on_grid(k, cols[k]) if grid else cols[k]) for k in ("agents", "tracks", "cameras")}
     buildings = round_to(cols["buildings"], "m") if grid else cols["buildings"]
     return tables, buildings.tolist(), rec.sumo_version

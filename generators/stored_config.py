@@ -29,7 +29,7 @@ V1_KEYS = {
 }
 
 
-#: The keys of the tables as of identity v2 (issue 11). A key added since is stored in
+#: The keys of the tables as of identity v2 (the v2 tasks). A key added since is stored in
 #: ``dataset.json`` only where a config sets it away from its default, so that every dataset made
 #: before keeps its stored config, and so its identity, when the code gains an option. The scene
 #: sources' tables keep theirs in the registry (:attr:`generators.sources.SceneSource.stored_keys`).

@@ -18,7 +18,7 @@ from oostraj_bench.data.samples import WindowSpec
 
 from oostraj_bench.generators.buildings import BuildingsConfig
 from oostraj_bench.generators.camera_rig import CameraConfig
-from oostraj_bench.generators.scene_plan import ScenePlan
+from oostraj_bench.generators.scene_draws import SceneDraw
 from oostraj_bench.generators.sources import SceneSource, scene_source, source_names, source_tables
 from oostraj_bench.generators.visibility import VisibilityConfig
 
@@ -30,11 +30,11 @@ class TaskSection:
 
     ``world_transform``: give every scene its own seeded rigid transform of the world frame (a
     uniform rotation about the vertical and a shift uniform in ``[-world_shift_m, world_shift_m]``
-    metres per axis), applied before noise and storage (:mod:`generators.scene_plan`).
+    metres per axis), applied before noise and storage (:mod:`generators.scene_draws`).
 
     ``float_grid``: round the recording and every stored float to the float grid
     (:mod:`oostraj_bench.data.float_grid`), so that the bytes do not depend on the machine's
-    floating-point kernels (issue 22; the moving-camera v2 tasks and every task after them).
+    floating-point kernels (the moving-camera v2 tasks and every task after them).
     """
 
     name: str
@@ -80,9 +80,9 @@ class GenerationConfig:
     odometry: OdometryNoiseConfig
     buildings: BuildingsConfig
     sensor: str = "gps"
-    #: The scenes' plans (:func:`generators.scene_plan.plan_scenes`), drawn by :func:`generate`
+    #: The scenes' draws (:func:`generators.scene_draws.draw_scenes`), drawn by :func:`generate`
     #: before the scenes run; empty: scene ``i`` runs from ``scene_seed(task.seed, i)`` alone.
-    scenes: tuple[ScenePlan, ...] = ()
+    scenes: tuple[SceneDraw, ...] = ()
     #: The task's window spec (the ego plans cover its ``t_pred`` frames).
     windows: WindowSpec = WindowSpec()
 

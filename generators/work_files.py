@@ -104,7 +104,7 @@ def open_work(out: Path, stamp: str, overwrite: bool) -> Path:
 
 def work_stamp(full: dict[str, Any], cfg: GenerationConfig) -> str:
     """What a work directory must hold to be resumed: the full config and, under a held-out test
-    seed, a digest of the plans it draws (so that scenes of two seeds never mix; not the seed)."""
+    seed, a digest of the scene draws it makes (so that scenes of two seeds never mix; not the seed)."""
     if not any(p.held_out for p in cfg.scenes):
         return json.dumps(full, sort_keys=True)
     digest = hashlib.sha256(repr(cfg.scenes).encode()).hexdigest()

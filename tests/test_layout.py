@@ -26,7 +26,7 @@ PLUGIN_FOLDERS = ("generators", "baselines")
 #: imports SUMO, highway-env or torch models).
 LAYERS = ("infra", "geometry", "data", "datasets", "generators", "evaluation", "baselines", "board", "app")
 #: The application layer: the package's top-level modules.
-APP = {"cli", "migrate", "__init__"}
+APP = {"cli", "cli_parser", "cli_checks", "migrate", "__init__"}
 #: A dotted entry point in a string: ``package.module:attribute``.
 ENTRY_POINT = re.compile(r"(?:oostraj_bench\.)?[a-z_][a-z0-9_]*(?:\.[a-z_][a-z0-9_]*)+:[A-Za-z_][A-Za-z0-9_]*")
 

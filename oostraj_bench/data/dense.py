@@ -1,5 +1,6 @@
-"""Dense scenes: a scene's Parquet rows as (agent, frame) arrays, and its cameras and ego signals
-per frame, for the window cutter (:mod:`~oostraj_bench.data.windows`) and the exporters."""
+"""Dense scenes: a scene's Parquet rows as (agent, frame) arrays, with its cameras and the camera
+vehicle's signals per frame, built once per scene for the window cutter
+(:mod:`~oostraj_bench.data.windows`) and the exporters."""
 
 from __future__ import annotations
 
@@ -15,8 +16,19 @@ from oostraj_bench.infra.errors import DataError
 
 
 @dataclass
+class SceneEgo:
+    """A moving camera's carrier signals on a scene's frames (NaN where absent)."""
+
+    sensor: np.ndarray     # (F, 2) m
+    odometry: np.ndarray   # (F, 2) m/s, rad/s
+    plan: np.ndarray       # (F, T_plan, 3) forward m, left m, heading change rad
+
+
+@dataclass
 class DenseScene:
-    """One scene as dense arrays over its A agents (sorted by id) and F frames (from ``frame0``)."""
+    """One scene as dense arrays over its A agents (sorted by id) and F frames (from ``frame0``),
+    with its camera on each frame where the dataset knows it (``camera_P``, ``camera_centre``:
+    None otherwise) and the camera vehicle's signals where the dataset carries them (``ego``)."""
 
     scene_id: str
     agent_ids: np.ndarray      # (A,)
@@ -32,6 +44,14 @@ class DenseScene:
     occlusion_building: np.ndarray | None  # (A, F), where the dataset has buildings
     frame0: int
     t: np.ndarray              # (F,) seconds (NaN on frames without any agent)
+    camera_P: np.ndarray | None = None       # (F, 3, 4) float32 projection matrices (NaN where unknown)
+    camera_centre: np.ndarray | None = None  # (F, 3) m, the camera's centre (NaN where unknown)
+    ego: SceneEgo | None = None
+
+    @property
+    def n_frames(self) -> int:
+        """F, the scene's frames."""
+        return self.exists.shape[1]
 
 
 def _col(table: pa.Table, name: str, dtype=None) -> np.ndarray:
@@ -99,8 +119,8 @@ def dense_scenes(ds: Dataset, scene_ids: list[str], min_frames: int):
         if tr.num_rows == 0:
             continue
         sc = _dense_scene(scene_id, tr, ds.agents)
-        if sc.exists.shape[1] >= min_frames:
-            yield k, scene_id, sc
+        if sc.n_frames >= min_frames:
+            yield k, scene_id, with_cameras(sc, _camera_rows(ds, scene_id))
 
 
 def _camera_rows(ds: Dataset, scene_id: str) -> pa.Table | None:
@@ -130,11 +150,8 @@ def _pose(cams: pa.Table) -> tuple[np.ndarray, np.ndarray]:
     return R, t
 
 
-def scene_cameras(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
-    """(F, 3, 4) projection matrices of a scene's frames, or None where the camera is unknown."""
-    cams = _camera_rows(ds, scene_id)
-    if cams is None:
-        return None
+def _projections(cams: pa.Table, frame0: int, n_frames: int) -> np.ndarray:
+    """(F, 3, 4) float32 projection matrices of a scene's frames from its camera rows."""
     fx, fy, cx, cy = (_col(cams, c, np.float64) for c in ("fx", "fy", "cx", "cy"))
     K = np.zeros((cams.num_rows, 3, 3))
     K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = fx, fy, cx, cy, 1.0
@@ -143,29 +160,16 @@ def scene_cameras(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.
     return _per_frame(cams, P, frame0, n_frames, np.nan)
 
 
-def scene_camera_centres(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> np.ndarray | None:
-    """(F, 3) the camera's centre on the scene's frames, metres (NaN where unknown), or None."""
-    cams = _camera_rows(ds, scene_id)
-    if cams is None:
-        return None
+def _centres(cams: pa.Table, frame0: int, n_frames: int) -> np.ndarray:
+    """(F, 3) the camera's centre on the scene's frames, metres (NaN where unknown)."""
     R, t = _pose(cams)
     return _per_frame(cams, -np.einsum("cji,cj->ci", R, t), frame0, n_frames, np.nan)
 
 
-@dataclass
-class SceneEgo:
-    """A moving camera's carrier signals on a scene's frames (NaN where absent)."""
-
-    sensor: np.ndarray     # (F, 2) m
-    odometry: np.ndarray   # (F, 2) m/s, rad/s
-    plan: np.ndarray       # (F, T_plan, 3) forward m, left m, heading change rad
-
-
-def scene_ego(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> SceneEgo | None:
+def _ego(cams: pa.Table, scene_id: str, frame0: int, n_frames: int) -> SceneEgo | None:
     """The carrier's signals of a scene (the optional ``ego_*`` cameras columns), or None where
     the dataset has none."""
-    cams = _camera_rows(ds, scene_id)
-    if cams is None or "ego_plan" not in cams.column_names:
+    if "ego_plan" not in cams.column_names:
         return None
     plan_col = cams.column("ego_plan").combine_chunks()
     lengths = pc.list_value_length(plan_col).to_numpy(zero_copy_only=False)
@@ -176,6 +180,18 @@ def scene_ego(ds: Dataset, scene_id: str, frame0: int, n_frames: int) -> SceneEg
     sensor = np.stack([_col(cams, "ego_sensor_x", np.float32), _col(cams, "ego_sensor_y", np.float32)], axis=-1)
     odo = np.stack([_col(cams, "ego_speed", np.float32), _col(cams, "ego_yaw_rate", np.float32)], axis=-1)
     return SceneEgo(*(_per_frame(cams, v, frame0, n_frames, np.nan) for v in (sensor, odo, plan)))
+
+
+def with_cameras(sc: DenseScene, cams: pa.Table | None) -> DenseScene:
+    """``sc`` with its camera arrays and ego signals from its ``cameras`` rows ``cams`` (None: the
+    camera is unknown, and so are they)."""
+    if cams is None:
+        return sc
+    F = sc.n_frames
+    sc.camera_P = _projections(cams, sc.frame0, F)
+    sc.camera_centre = _centres(cams, sc.frame0, F)
+    sc.ego = _ego(cams, sc.scene_id, sc.frame0, F)
+    return sc
 
 
 def has_ego_inputs(ds: Dataset) -> bool:

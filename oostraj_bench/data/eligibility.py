@@ -1,7 +1,7 @@
 """Eligibility: which agents may be a window's target or context, and why a target is out of sight.
 
 An eligible target exists for the whole window, stays in front of the camera with its box centre
-inside the extended image plane (x in [-W, 2W], y in [-H, 2H]) (and, where ``max_box_scale`` > 0,
+inside the extended image plane (x in [-width, 2 width], y in [-height, 2 height] px) (and, where ``max_box_scale`` > 0,
 its box no larger than that many images; where ``max_target_range_m`` > 0, within that range of
 the camera at the last observed frame) and, under the ``out-of-sight`` protocol, is not visible in
 any observation frame; under ``masked`` it is visible throughout the observation. Context agents
@@ -36,7 +36,7 @@ def in_range(sc: DenseScene, centres: np.ndarray, ends: np.ndarray, max_range: f
         return np.hypot(d[..., 0], d[..., 1]) <= max_range
 
 
-def eligibility(sc: DenseScene, spec: WindowSpec, W: int, H: int, starts: np.ndarray,
+def eligibility(sc: DenseScene, spec: WindowSpec, width: int, height: int, starts: np.ndarray,
                  centres: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(eligible, ctx_ok)``, each (A, S) bool over the agents and the start frames ``starts``:
     may the agent be a window's target, may it be a context agent. ``centres`` (F, 3): the camera
@@ -46,12 +46,12 @@ def eligibility(sc: DenseScene, spec: WindowSpec, W: int, H: int, starts: np.nda
     with np.errstate(invalid="ignore"):
         plane = (
             np.isfinite(sc.box).all(axis=-1)
-            & (centre[..., 0] >= -W) & (centre[..., 0] <= 2 * W)
-            & (centre[..., 1] >= -H) & (centre[..., 1] <= 2 * H)
+            & (centre[..., 0] >= -width) & (centre[..., 0] <= 2 * width)
+            & (centre[..., 1] >= -height) & (centre[..., 1] <= 2 * height)
         )
     if spec.max_box_scale > 0:
         with np.errstate(invalid="ignore"):
-            plane &= (sc.box[..., 2] <= spec.max_box_scale * W) & (sc.box[..., 3] <= spec.max_box_scale * H)
+            plane &= (sc.box[..., 2] <= spec.max_box_scale * width) & (sc.box[..., 3] <= spec.max_box_scale * height)
     ctx_ok = window_all(sc.exists & sc.visible & np.isfinite(sc.sensor).all(-1), starts, T)
     eligible = window_all(sc.exists & plane, starts, L)
     if spec.protocol == "masked":
@@ -67,7 +67,7 @@ def eligibility(sc: DenseScene, spec: WindowSpec, W: int, H: int, starts: np.nda
 
 
 def reasons_of(sc: DenseScene, target: np.ndarray, s: np.ndarray, t_obs: int, max_occlusion: float) -> np.ndarray:
-    """(W,) why each target is out of sight over its observation: the reason of most frames
+    """(B,) why each target is out of sight over its observation: the reason of most frames
     (``fov`` wins ties; the buildings' share of the occlusion decides: they hide at least half
     of what is hidden)."""
     fr = s[:, None] + np.arange(t_obs)[None, :]

@@ -15,7 +15,7 @@ It leaves out what may change without changing the task: ``created_with`` (the p
 dataset or editing its window protocol gives another identity, while a version bump or a refactor
 that writes the same data and metadata keeps it.
 
-Identity v1 (before issue 10) was the data digest alone; :func:`legacy_identity` names it so that
+Identity v1 (the first tasks') was the data digest alone; :func:`legacy_identity` names it so that
 published records can be migrated (:mod:`oostraj_bench.migrate`).
 """
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from oostraj_bench.infra.arrays import NDArrayBool, NDArrayFloat, NDArrayFloat32, NDArrayInt, NDArrayObject
 from oostraj_bench.infra.config import from_dict, require
 
 #: The window protocols: the target is out of sight over the observation, or visible and masked.
@@ -114,23 +115,23 @@ class Inputs:
             mount on the vehicle is fixed per task and not given.
     """
 
-    target_sensor: np.ndarray
-    target_sensor_nearest: np.ndarray
-    target_type: np.ndarray
-    context_sensor: np.ndarray
-    context_box: np.ndarray
-    context_mask: np.ndarray
-    context_type: np.ndarray
+    target_sensor: NDArrayFloat32
+    target_sensor_nearest: NDArrayFloat32
+    target_type: NDArrayObject
+    context_sensor: NDArrayFloat32
+    context_box: NDArrayFloat32
+    context_mask: NDArrayBool
+    context_type: NDArrayObject
     dt: float
     horizon: int
     image_size: tuple[int, int]
-    window_id: np.ndarray
-    calib_sensor: np.ndarray | None = None
-    calib_box: np.ndarray | None = None
-    calib_mask: np.ndarray | None = None
-    ego_sensor: np.ndarray | None = None
-    ego_odometry: np.ndarray | None = None
-    ego_plan: np.ndarray | None = None
+    window_id: NDArrayObject
+    calib_sensor: NDArrayFloat32 | None = None
+    calib_box: NDArrayFloat32 | None = None
+    calib_mask: NDArrayBool | None = None
+    ego_sensor: NDArrayFloat32 | None = None
+    ego_odometry: NDArrayFloat32 | None = None
+    ego_plan: NDArrayFloat32 | None = None
 
     def __len__(self) -> int:
         return int(self.target_sensor.shape[0])
@@ -147,7 +148,7 @@ class Truth:
         world_obs: (B, T_obs, 2) true footprint centre, metres (NaN where unknown).
         world_future: (B, T_pred, 2) the same over the prediction window.
         camera_P: (B, T_obs + T_pred, 3, 4) projection matrices where the camera is known, else
-            None (oracle references only).
+            None (for the true-camera reference only).
         reason: (B,) why the target is out of sight: ``fov``, ``range``, ``occlusion`` (by other
             agents), ``building``, ``masked``.
         noise_rms: (B,) RMS sensor error over the observation, metres (NaN where unknown).
@@ -159,18 +160,18 @@ class Truth:
             calibration history.
     """
 
-    box_obs: np.ndarray
-    box_future: np.ndarray
-    world_obs: np.ndarray
-    world_future: np.ndarray
-    camera_P: np.ndarray | None
-    reason: np.ndarray
-    noise_rms: np.ndarray
-    scene_id: np.ndarray
-    start: np.ndarray
-    target_id: np.ndarray
-    context_id: np.ndarray
-    calib_id: np.ndarray | None = None
+    box_obs: NDArrayFloat32
+    box_future: NDArrayFloat32
+    world_obs: NDArrayFloat32
+    world_future: NDArrayFloat32
+    camera_P: NDArrayFloat32 | None
+    reason: NDArrayObject
+    noise_rms: NDArrayFloat
+    scene_id: NDArrayObject
+    start: NDArrayInt
+    target_id: NDArrayObject
+    context_id: NDArrayObject
+    calib_id: NDArrayObject | None = None
 
     @property
     def window_key(self) -> np.ndarray:

@@ -118,7 +118,7 @@ class DatasetMeta:
     extra: dict[str, Any] = field(default_factory=dict)
     data_hash: str = ""
     #: sha256 (hex) of each table file by name (``tracks.parquet``); not part of the identity: it
-    #: names the file a corruption is in (datasets written before issue 22 have none).
+    #: names the file a corruption is in (datasets written before the digests were kept have none).
     file_digests: dict[str, str] = field(default_factory=dict)
 
     def validate(self, where: str = "dataset.json") -> None:

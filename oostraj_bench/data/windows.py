@@ -4,7 +4,7 @@ the eligibility rules (:mod:`~oostraj_bench.data.eligibility`).
 
 A window observes frames ``[s, s + t_obs)`` and predicts ``[s + t_obs, s + t_obs + t_pred)``.
 An eligible target exists for the whole window, stays in front of the camera with its box centre
-inside the extended image plane (x in [-W, 2W], y in [-H, 2H]) (and, where ``max_box_scale`` > 0,
+inside the extended image plane (x in [-width, 2 width], y in [-height, 2 height] px) (and, where ``max_box_scale`` > 0,
 its box no larger than that many images; where ``max_target_range_m`` > 0, within that range of
 the camera at the last observed frame) and, under the ``out-of-sight``
 protocol, is not visible in any observation frame; under the ``masked`` protocol (the paper's,
@@ -25,10 +25,10 @@ context; a candidate window whose acceptance would leave itself or a kept window
 over a seeded order. :func:`leak_violations` checks both properties on a cut.
 
 Calibration history (``WindowSpec.calib_history_s`` > 0, every split): each window carries up to
-``calib_max_agents`` other agents seen by the camera in the ``H`` frames before its start, sampled
-every ``calib_stride`` frames (``Tc = H // calib_stride`` samples, the last ``calib_stride``
+``calib_max_agents`` other agents seen by the camera in the ``history`` frames before its start, sampled
+every ``calib_stride`` frames (``Tc = history // calib_stride`` samples, the last ``calib_stride``
 frames before the start), never the target, never a target of a val/test window overlapping
-``[s - H, s + L)``, never a frame at or after ``s``.
+``[s - history, s + L)``, never a frame at or after ``s``.
 """
 
 from __future__ import annotations
@@ -38,8 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oostraj_bench.data.dense import (DenseScene, dense_scenes, has_ego_inputs, scene_camera_centres,
-                                      scene_cameras, scene_ego)
+from oostraj_bench.data.dense import DenseScene, dense_scenes, has_ego_inputs
 from oostraj_bench.data.eligibility import eligibility, reasons_of
 from oostraj_bench.data.samples import Inputs, Truth, WindowSet, WindowSpec, opaque_window_ids
 from oostraj_bench.data.storage import Dataset
@@ -51,11 +50,33 @@ HELD_OUT = ("val", "test")
 
 @dataclass
 class _Cut:
-    """The windows chosen in one scene (W of them), before their arrays are gathered."""
+    """The windows chosen in one scene (B of them), before their arrays are gathered."""
 
-    s: np.ndarray        # (W,) int64 first observed frame, scene-local
-    target: np.ndarray   # (W,) int64 agent index
-    ctx: np.ndarray      # (W, N) int64 context agent indices, -1 where the slot is empty
+    s: np.ndarray        # (B,) int64 first observed frame, scene-local
+    target: np.ndarray   # (B,) int64 agent index
+    ctx: np.ndarray      # (B, N) int64 context agent indices, -1 where the slot is empty
+
+
+@dataclass(frozen=True)
+class _Cutting:
+    """What every scene of a split is cut with: the split, the window spec, the task seed, the
+    calibration history (frames before a window's start), the image size (px) and the
+    visibility rule's largest occlusion of a visible box."""
+
+    split: str
+    spec: WindowSpec
+    seed: int
+    history: int
+    width: int
+    height: int
+    max_occlusion: float
+
+    @classmethod
+    def of(cls, ds: Dataset, split: str, spec: WindowSpec, seed: int) -> "_Cutting":
+        if split not in ds.meta.splits:
+            raise DataError(f"dataset.json: splits: no split {split!r}")
+        width, height = ds.meta.image_size
+        return cls(split, spec, seed, _check_history(ds, spec), width, height, ds.meta.visibility.max_occlusion)
 
 
 def _start_targets(eligible: np.ndarray, si: int, spec: WindowSpec, rng: np.random.Generator) -> np.ndarray:
@@ -213,16 +234,16 @@ def _calibration(sc: DenseScene, cut: _Cut, spec: WindowSpec, history: int, excl
     order.
 
     Returns:
-        ``(sensor (W, M, Tc, 2), box (W, M, Tc, 4), mask (W, M, Tc), agent (W, M))``: float32,
+        ``(sensor (B, M, Tc, 2), box (B, M, Tc, 4), mask (B, M, Tc), agent (B, M))``: float32,
         float32, bool, int64 (-1 where the slot is empty); zeros where masked.
     """
     M, cs, L = spec.calib_max_agents, spec.calib_stride, spec.t_obs + spec.t_pred
     tc = history // cs
-    nW = len(cut.s)
-    sensor = np.zeros((nW, M, tc, 2), np.float32)
-    box = np.zeros((nW, M, tc, 4), np.float32)
-    mask = np.zeros((nW, M, tc), bool)
-    agent = np.full((nW, M), -1, np.int64)
+    B = len(cut.s)
+    sensor = np.zeros((B, M, tc, 2), np.float32)
+    box = np.zeros((B, M, tc, 4), np.float32)
+    mask = np.zeros((B, M, tc), bool)
+    agent = np.full((B, M), -1, np.int64)
     seen = sc.exists & sc.visible & np.isfinite(sc.sensor).all(-1) & np.isfinite(sc.box).all(-1)
     for s in np.unique(cut.s).tolist():
         fr = _history_samples(s, history, cs)
@@ -245,15 +266,16 @@ def _calibration(sc: DenseScene, cut: _Cut, spec: WindowSpec, history: int, excl
     return sensor, box, mask, agent
 
 
-def _cut_scene(ds: Dataset, split: str, sc: DenseScene, spec: WindowSpec, W: int, H: int, k: int, seed: int) -> _Cut:
-    history = spec.history_frames(ds.meta.hz)
-    starts = _starts(sc.exists.shape[1], spec, history)
-    centres = (scene_camera_centres(ds, sc.scene_id, sc.frame0, sc.exists.shape[1])
-               if spec.max_target_range_m > 0 else None)
-    eligible, ctx_ok = eligibility(sc, spec, W, H, starts, centres)
-    if spec.leak_free and split in HELD_OUT:
-        return _cut_leak_free(starts, eligible, ctx_ok, spec, k, seed)
-    return _cut_overlapping(starts, eligible, ctx_ok, spec, k, seed)
+def _cut_scene(sc: DenseScene, k: int, how: _Cutting) -> _Cut:
+    """The windows of the ``k``-th scene of the split: eligibility, then the leak-free cut (val
+    and test, where the spec asks for it) or the overlapping one."""
+    spec = how.spec
+    starts = _starts(sc.n_frames, spec, how.history)
+    centres = sc.camera_centre if spec.max_target_range_m > 0 else None
+    eligible, ctx_ok = eligibility(sc, spec, how.width, how.height, starts, centres)
+    if spec.leak_free and how.split in HELD_OUT:
+        return _cut_leak_free(starts, eligible, ctx_ok, spec, k, how.seed)
+    return _cut_overlapping(starts, eligible, ctx_ok, spec, k, how.seed)
 
 
 def _check_history(ds: Dataset, spec: WindowSpec) -> int:
@@ -264,46 +286,52 @@ def _check_history(ds: Dataset, spec: WindowSpec) -> int:
     return history
 
 
-def _gather(ds: Dataset, scene_id: str, sc: DenseScene, cut: _Cut, spec: WindowSpec, history: int,
-            calib_excluded: _Cut | None, k: int, seed: int, max_occ: float) -> dict:
-    """The arrays of the windows of ``cut`` in one scene: a dict keyed by the :class:`Inputs` and
-    :class:`Truth` field names, each array with the W windows first, vectorised over the windows."""
-    T, L = spec.t_obs, spec.t_obs + spec.t_pred
-    s, a = cut.s, cut.target
-    obs = s[:, None] + np.arange(T)[None, :]
-    fut = s[:, None] + np.arange(T, L)[None, :]
-    filled = cut.ctx >= 0
-    ci = np.where(filled, cut.ctx, 0)
-    cobs = obs[:, None, :]
-    ts = sc.sensor[a[:, None], obs]
-    wo = sc.world[a[:, None], obs]
-    err = ts - wo
-    P = scene_cameras(ds, scene_id, sc.frame0, sc.exists.shape[1])
+def _gather(sc: DenseScene, cut: _Cut, k: int, how: _Cutting) -> dict:
+    """The arrays of the windows of ``cut`` in the ``k``-th scene: a dict keyed by the
+    :class:`Inputs` and :class:`Truth` field names, each array with the B windows first,
+    vectorised over the windows."""
+    spec, t_obs = how.spec, how.spec.t_obs
+    length = t_obs + spec.t_pred
+    starts, targets = cut.s, cut.target
+    obs = starts[:, None] + np.arange(t_obs)[None, :]                  # (B, T) scene-local frames
+    fut = starts[:, None] + np.arange(t_obs, length)[None, :]          # (B, T_pred)
+    filled = cut.ctx >= 0                                              # (B, N)
+    ctx = np.where(filled, cut.ctx, 0)
+    ctx_obs = obs[:, None, :]
+    target_sensor = sc.sensor[targets[:, None], obs]
+    target_world = sc.world[targets[:, None], obs]
+    err = target_sensor - target_world
+    P = sc.camera_P
     out = {
-        "target_sensor": ts, "target_sensor_nearest": sc.nearest[a[:, None], obs], "target_type": sc.agent_types[a],
-        "context_sensor": np.where(filled[..., None, None], sc.sensor[ci[..., None], cobs], np.float32(0)),
-        "context_box": np.where(filled[..., None, None], sc.box[ci[..., None], cobs], np.float32(0)),
-        "context_mask": filled, "context_type": np.where(filled, sc.agent_types[ci], ""),
-        "context_id": np.where(filled, sc.agent_ids[ci], ""),
-        "scene_id": np.full(len(s), scene_id, dtype=object), "start": s + sc.frame0, "target_id": sc.agent_ids[a],
-        "box_obs": sc.box[a[:, None], obs], "box_future": sc.box[a[:, None], fut],
-        "world_obs": wo, "world_future": sc.world[a[:, None], fut],
-        "camera_P": None if P is None else P[s[:, None] + np.arange(L)[None, :]],
-        "reason": (np.full(len(s), "masked", dtype=object) if spec.protocol == "masked"
-                   else reasons_of(sc, a, s, T, max_occ)),
+        "target_sensor": target_sensor, "target_sensor_nearest": sc.nearest[targets[:, None], obs],
+        "target_type": sc.agent_types[targets],
+        "context_sensor": np.where(filled[..., None, None], sc.sensor[ctx[..., None], ctx_obs], np.float32(0)),
+        "context_box": np.where(filled[..., None, None], sc.box[ctx[..., None], ctx_obs], np.float32(0)),
+        "context_mask": filled, "context_type": np.where(filled, sc.agent_types[ctx], ""),
+        "context_id": np.where(filled, sc.agent_ids[ctx], ""),
+        "scene_id": np.full(len(starts), sc.scene_id, dtype=object), "start": starts + sc.frame0,
+        "target_id": sc.agent_ids[targets],
+        "box_obs": sc.box[targets[:, None], obs], "box_future": sc.box[targets[:, None], fut],
+        "world_obs": target_world, "world_future": sc.world[targets[:, None], fut],
+        "camera_P": None if P is None else P[starts[:, None] + np.arange(length)[None, :]],
+        "reason": (np.full(len(starts), "masked", dtype=object) if spec.protocol == "masked"
+                   else reasons_of(sc, targets, starts, t_obs, how.max_occlusion)),
         "noise_rms": np.array([float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) for e in err], dtype=np.float64),
     }
-    ego = scene_ego(ds, scene_id, sc.frame0, sc.exists.shape[1])
+    ego = sc.ego
     if ego is not None:
         if ego.plan.shape[1] < spec.t_pred:
-            raise DataError(f"cameras.parquet: scene {scene_id!r}: column 'ego_plan': plans of {ego.plan.shape[1]} "
+            raise DataError(f"cameras.parquet: scene {sc.scene_id!r}: column 'ego_plan': plans of {ego.plan.shape[1]} "
                             f"frames, fewer than windows.t_pred = {spec.t_pred}")
         out.update({"ego_sensor": ego.sensor[obs], "ego_odometry": ego.odometry[obs],
-                    "ego_plan": ego.plan[s + T - 1, :spec.t_pred]})
-    if history:
-        cs_, cb_, cmask, cagent = _calibration(sc, cut, spec, history, calib_excluded, k, seed)
-        out.update({"calib_sensor": cs_, "calib_box": cb_, "calib_mask": cmask,
-                    "calib_id": np.where(cagent >= 0, sc.agent_ids[np.where(cagent >= 0, cagent, 0)], "")})
+                    "ego_plan": ego.plan[starts + t_obs - 1, :spec.t_pred]})
+    if how.history:
+        excluded = cut if how.split in HELD_OUT else None
+        calib_sensor, calib_box, calib_mask, calib_agent = _calibration(sc, cut, spec, how.history, excluded, k,
+                                                                        how.seed)
+        out.update({"calib_sensor": calib_sensor, "calib_box": calib_box, "calib_mask": calib_mask,
+                    "calib_id": np.where(calib_agent >= 0, sc.agent_ids[np.where(calib_agent >= 0, calib_agent, 0)],
+                                         "")})
     return out
 
 
@@ -315,29 +343,21 @@ def build_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> Windo
     leak-free where ``spec.leak_free``; every split carries a calibration history where
     ``spec.calib_history_s`` > 0 (and then no window starts before a full history).
     """
-    if split not in ds.meta.splits:
-        raise DataError(f"dataset.json: splits: no split {split!r}")
-    W, H = ds.meta.image_size
-    history = _check_history(ds, spec)
-    max_occ = ds.meta.visibility.max_occlusion
+    how = _Cutting.of(ds, split, spec, seed)
     parts: list[dict] = []
-    for k, scene_id, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + history):
-        cut = _cut_scene(ds, split, sc, spec, W, H, k, seed)
-        if len(cut.s) == 0:
-            continue
-        parts.append(_gather(ds, scene_id, sc, cut, spec, history,
-                             cut if split in HELD_OUT else None, k, seed, max_occ))
-    return _assemble(parts, spec, W, H, ds.meta.hz, ds.meta.content_hash, history, has_ego_inputs(ds))
+    for k, _, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + how.history):
+        cut = _cut_scene(sc, k, how)
+        if len(cut.s):
+            parts.append(_gather(sc, cut, k, how))
+    return _assemble(parts, spec, (how.width, how.height), ds.meta.hz, ds.meta.content_hash, how.history,
+                     has_ego_inputs(ds))
 
 
 def count_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> int:
     """How many windows :func:`build_windows` cuts from ``split``, without gathering their arrays."""
-    if split not in ds.meta.splits:
-        raise DataError(f"dataset.json: splits: no split {split!r}")
-    W, H = ds.meta.image_size
-    history = _check_history(ds, spec)
-    return sum(len(_cut_scene(ds, split, sc, spec, W, H, k, seed).s)
-               for k, _, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + history))
+    how = _Cutting.of(ds, split, spec, seed)
+    return sum(len(_cut_scene(sc, k, how).s)
+               for k, _, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + how.history))
 
 
 def check_task_windows(ds: Dataset, spec: WindowSpec, seed: int) -> int:
@@ -357,10 +377,11 @@ def check_task_windows(ds: Dataset, spec: WindowSpec, seed: int) -> int:
     return n
 
 
-def _assemble(parts: list[dict], spec: WindowSpec, W: int, H: int, hz: float, key: str, history: int,
+def _assemble(parts: list[dict], spec: WindowSpec, image_size: tuple[int, int], hz: float, key: str, history: int,
               ego: bool = False) -> WindowSet:
-    """The windows' :class:`WindowSet` from the per-scene ``parts``; ``ego``: the dataset carries ego
-    inputs (the ``ego_*`` fields are arrays, else None)."""
+    """The windows' :class:`WindowSet` from the per-scene ``parts`` (``image_size`` (width,
+    height) px; ``key``: the dataset's content hash, which keys the opaque window ids); ``ego``:
+    the dataset carries ego inputs (the ``ego_*`` fields are arrays, else None)."""
     T, Tp, N = spec.t_obs, spec.t_pred, spec.max_context
     M, tc = spec.calib_max_agents, (history // spec.calib_stride if history else 0)
 
@@ -383,7 +404,7 @@ def _assemble(parts: list[dict], spec: WindowSpec, W: int, H: int, hz: float, ke
         context_type=cat("context_type", (N,), object),
         dt=1.0 / hz,
         horizon=Tp,
-        image_size=(W, H),
+        image_size=image_size,
         window_id=opaque_window_ids(key, scene_id, start, target_id),
         calib_sensor=cat("calib_sensor", (M, tc, 2), np.float32) if history else None,
         calib_box=cat("calib_box", (M, tc, 4), np.float32) if history else None,

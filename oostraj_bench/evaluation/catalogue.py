@@ -29,12 +29,12 @@ def _synthetic(task_id: str, summary: str, config: str, **flags: object) -> Task
     return TaskSpec(task_id, summary, config, producer=SYNTHETIC_PRODUCER, normalizer=SYNTHETIC_NORMALIZER, **flags)
 
 
-#: Why the v1 tasks are deprecated (issue 11): shown by ``oostraj tasks`` and on the board.
+#: Why the v1 tasks are deprecated: shown by ``oostraj tasks`` and on the board.
 V1_DEPRECATED = ("v1: test windows overlap (future-GPS and masked cross-window leaks), scene pooling unchecked, "
                  "test cameras may equal training cameras; use the v2 tasks")
 
 
-#: The same for the moving-camera v1 tasks (issue 12).
+#: The same for the moving-camera v1 tasks.
 V1_EGO_DEPRECATED = ("v1: test windows overlap (future-GPS leak); no ego signals in the inputs; the camera vehicle "
                      "stopped most of the time (urban); targets mostly beyond 50 m, dots on the horizon (highway); "
                      "use synth-urban-ego-v2 and synth-highway-ego-v2")

@@ -121,8 +121,8 @@ def unchecked_protocol(route: str) -> dict[str, Any]:
 
 
 #: The scene bootstrap's seed unless a run asks for another: the same for every run of a task, so
-#: that the run seed (``--seeds 0,1,2``) changes the training and never the intervals. Records
-#: before issue 14 used the run seed (their :attr:`ResultRecord.bootstrap_seed` says so).
+#: that the run seed (``--seeds 0,1,2``) changes the training and never the intervals. The
+#: earliest records used the run seed (their :attr:`ResultRecord.bootstrap_seed` says so).
 DEFAULT_BOOTSTRAP_SEED = 0
 
 

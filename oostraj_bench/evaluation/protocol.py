@@ -25,6 +25,7 @@ import numpy as np
 from oostraj_bench.infra.errors import ConfigError, ModelError, OostrajError
 from oostraj_bench.infra.names import import_name
 from oostraj_bench.data.samples import Inputs, WindowSet
+from oostraj_bench.infra.arrays import NDArrayFloat32
 
 _R = TypeVar("_R")
 
@@ -40,19 +41,35 @@ class Prediction:
         denoised_world: (B, T_obs, 2) denoised world track, metres, optional.
     """
 
-    denoised_box: np.ndarray
-    future_box: np.ndarray
-    future_prob: np.ndarray | None = None
-    denoised_world: np.ndarray | None = None
+    denoised_box: NDArrayFloat32
+    future_box: NDArrayFloat32
+    future_prob: NDArrayFloat32 | None = None
+    denoised_world: NDArrayFloat32 | None = None
 
 
 @runtime_checkable
 class Model(Protocol):
-    """The structural type of a submission."""
+    """The structural type of a submission: a class named ``module:Class``, constructed with its
+    config's keys as keyword arguments (and ``seed`` where it takes one)."""
 
-    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None: ...
+    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
+        """Learn from the training windows.
 
-    def predict(self, inputs: Inputs) -> Prediction: ...
+        Args:
+            train: the train split's windows, inputs and truth (boxes, world tracks, cameras).
+            val: the val split's windows for early stopping, or None where the task has none.
+        """
+
+    def predict(self, inputs: Inputs) -> Prediction:
+        """Predict B test windows; each window's output may depend only on its own inputs and
+        the training data (the harness checks it: :mod:`~oostraj_bench.evaluation.per_window`).
+
+        Args:
+            inputs: the B windows' model inputs (read-only arrays; no truth).
+
+        Returns:
+            A :class:`Prediction` of the B windows, in the order of ``inputs``.
+        """
 
 
 def load_model_class(spec: str, where: str | None = None) -> type:

@@ -53,7 +53,7 @@ class ResultRecord:
     @property
     def bootstrap_seed(self) -> int:
         """The seed of the scene bootstrap behind the intervals: ``extra.bootstrap_seed``, or, in a
-        record written before it was separate from the run seed (issue 14), the run seed ``seed``."""
+        record written before it was separate from the run seed, the run seed ``seed``."""
         return int(self.extra.get("bootstrap_seed", self.seed))
 
     def as_dict(self) -> dict[str, Any]:

@@ -59,7 +59,7 @@ def created_with() -> dict[str, Any]:
 
 
 def describe(created: str | dict[str, Any]) -> list[str]:
-    """``created_with`` as text lines (a dataset made before issue 22 stores a plain string)."""
+    """``created_with`` as text lines (an older dataset stores a plain string)."""
     if isinstance(created, str):
         return [created]
     stack = ", ".join(f"{k} {v}" for k, v in created.get("stack", {}).items() if v)

@@ -1,5 +1,5 @@
 """The contract every registered synthetic task keeps, on one test scene of its mini, planned and
-run as :func:`generators.pipeline.generate` does (:func:`plan_task`, :func:`run_scene`):
+run as :func:`generators.pipeline.generate` does (:func:`draw_task`, :func:`run_scene`):
 
 * the scene is deterministic, on every CPU: run here and in fresh interpreters with numpy's and
   OpenCV's CPU dispatch as is, without AVX-512, and without AVX2 and AVX-512, its work files are
@@ -32,7 +32,7 @@ import pyarrow as pa
 import pytest
 
 from oostraj_bench.generators import sources
-from oostraj_bench.generators.pipeline import dataset_meta, plan_task
+from oostraj_bench.generators.pipeline import dataset_meta, draw_task
 from oostraj_bench.generators.digests import metadata_digest
 from oostraj_bench.generators.work_files import files_digest, work_files
 from oostraj_bench.generators.scene_tables import run_scene
@@ -82,7 +82,7 @@ class Scene:
 
 def _first_test_scene(task: str) -> Scene:
     config = read_task_config(REGISTRY.get(task))
-    cfg, splits = plan_task(parse_config(config))
+    cfg, splits = draw_task(parse_config(config))
     scene_id = splits["test"][0]
     return Scene(task, config, cfg, splits, scene_id, run_scene(cfg, int(scene_id[1:])))
 
@@ -280,7 +280,7 @@ def toy_registered(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_a_source_registered_alone_runs_through_the_pipeline(toy_registered: None) -> None:
-    cfg, splits = plan_task(parse_config(TOY_TASK))
+    cfg, splits = draw_task(parse_config(TOY_TASK))
     assert cfg.scene == ToyConfig(n_cars=5) and cfg.step_s == 0.1 and cfg.sumo is None and cfg.highway is None
     assert normalized_config(cfg, TOY_TASK)["toy"] == dataclasses.asdict(ToyConfig(n_cars=5))
     tables, _, version = run_scene(cfg, 0)

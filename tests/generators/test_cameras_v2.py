@@ -16,7 +16,7 @@ import pytest
 from oostraj_bench.generators.camera_rig import CameraConfig, grid_junctions, separated_pole, street_pole, street_segments
 from oostraj_bench.generators.pipeline import generate, split_scenes
 from oostraj_bench.generators.task_config import parse_config
-from oostraj_bench.generators.scene_plan import CAMERA_TAG, WorldTransform, plan_scenes
+from oostraj_bench.generators.scene_draws import CAMERA_TAG, WorldTransform, draw_scenes
 from oostraj_bench.geometry.camera import box_corners, project_boxes
 from oostraj_bench.geometry.camera_separation import closest, is_near, pose_of
 from oostraj_bench.data.dataset_info import dataset_info, format_info
@@ -41,7 +41,7 @@ def _plans(config: dict, test_seed: int | None = None):
     cfg = parse_config(config)
     ids = [f"s{i:04d}" for i in range(cfg.task.n_scenes)]
     splits = {k: [ids.index(s) for s in v] for k, v in split_scenes(ids, cfg.task.split_fractions).items()}
-    return cfg, plan_scenes(cfg, splits, test_seed)
+    return cfg, draw_scenes(cfg, splits, test_seed)
 
 
 def _near_brute_force(a: np.ndarray, b: np.ndarray, centre: np.ndarray, min_m: float, min_deg: float) -> bool:

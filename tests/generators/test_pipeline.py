@@ -10,7 +10,7 @@ import pyarrow.compute as pc
 import pytest
 
 from oostraj_bench.generators.pipeline import generate, split_scenes
-from oostraj_bench.generators.scene_plan import scene_seed
+from oostraj_bench.generators.scene_draws import scene_seed
 from oostraj_bench.generators.task_config import parse_config
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.data.storage import read_dataset

@@ -1,10 +1,10 @@
-"""The plan of a task's scenes, drawn up front in the parent process: per scene its simulator
+"""The draws of a task's scenes (:class:`SceneDraw`), made up front in the parent process: per scene its simulator
 seed, its camera pole (continuous placement) and the rigid transform of its world frame.
 
 Scenes run independently in worker processes, but val/test poles must keep away from every
 training pole, so all placements are decided here, from the task seed alone (and, for the test
 split, a maintainer's held-out seed), before any scene runs: a scene's bytes depend only on its
-plan, never on the number of workers.
+draw, never on the number of workers.
 
 * **Simulator seeds**: scene ``i`` uses ``scene_seed(task.seed, i)`` (the v1 seeds). With a
   held-out test seed the test scenes use seeds derived from it instead (a spawn key of their
@@ -62,7 +62,7 @@ class WorldTransform:
 
 
 @dataclass(frozen=True)
-class ScenePlan:
+class SceneDraw:
     """What scene ``index`` of split ``split`` is made from.
 
     ``pole``: the camera's pose ``(x, y, yaw)`` in the street grid's frame (metres, radians), or
@@ -99,8 +99,8 @@ def draw_transform(rng: np.random.Generator, shift_m: float) -> WorldTransform:
     return WorldTransform(float(theta), float(dx), float(dy))
 
 
-def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None) -> tuple[ScenePlan, ...]:
-    """The plans of scenes ``0 .. n_scenes - 1`` of the task config ``cfg`` (a
+def draw_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None) -> tuple[SceneDraw, ...]:
+    """The draws of scenes ``0 .. n_scenes - 1`` of the task config ``cfg`` (a
     :class:`generators.task_config.GenerationConfig`), split by scene index in ``splits``.
 
     ``test_seed``: a held-out seed that redraws the test scenes (simulator seeds, poles, world
@@ -116,7 +116,7 @@ def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
         junctions = grid_junctions(cfg.sumo.grid_number, cfg.sumo.grid_length)
         streets = street_segments(junctions, cfg.sumo.grid_length)
         centre = junctions.mean(axis=0)
-    plans: dict[int, ScenePlan] = {}
+    draws: dict[int, SceneDraw] = {}
     training: list[np.ndarray] = []
     order = sorted(range(cfg.task.n_scenes), key=lambda i: (split_of[i] != "train", i))
     for i in order:
@@ -137,8 +137,8 @@ def plan_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
                 training.append(pole)
             pole = tuple(float(v) for v in pole)
         world = draw_transform(_stream(base, WORLD_TAG), cfg.task.world_shift_m) if cfg.task.world_transform else None
-        plans[i] = ScenePlan(i, split, sim, pole, world, held)
-    return tuple(plans[i] for i in range(cfg.task.n_scenes))
+        draws[i] = SceneDraw(i, split, sim, pole, world, held)
+    return tuple(draws[i] for i in range(cfg.task.n_scenes))
 
 
 def fixed_pole(cfg) -> tuple[float, float, float]:

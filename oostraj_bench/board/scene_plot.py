@@ -38,7 +38,11 @@ def _camera(ds: Dataset, scene: str, frame: int) -> tuple[np.ndarray, np.ndarray
 
 
 def plot_scene(ds: Dataset, scene: str, out: str | Path, frame: int | None = None) -> Path:
-    """Draw ``scene`` of ``ds`` into a PNG at ``out``; ``frame`` defaults to the scene's middle."""
+    """Draw ``scene`` of ``ds`` into a PNG at ``out``; ``frame`` defaults to the scene's middle.
+
+    One figure drawn top to bottom (the scene's rows read, the bird's-eye panel, the image panel,
+    the legend); its length is the figure's, not several jobs'.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -205,29 +205,11 @@ def _claim(jobs: list[PlanJob], stack: contextlib.ExitStack) -> tuple[list[PlanJ
     return mine, held
 
 
-def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None, only: set[str] | None = None,
-             progress: bool = True, n_boot: int = 1000, log=print, tasks: set[str] | None = None,
-             workers: int = 1, bootstrap_seed: int | None = None, backend: str = "local",
-             ray_address: str | None = None, threads: int = DEFAULT_THREADS, checkpoints: str | Path | None = None,
-             keep: set[str] | None = None) -> int:
-    """Evaluate every (task, model, seed) of ``plan`` that has no valid record for the task's data
-    in ``results``; return how many were evaluated.
-
-    Args:
-        data: task id -> dataset directory (default: the cache, generated with ``workers`` where missing).
-        only, tasks: restrict to some model names and tasks of the plan.
-        workers: fits side by side (and generation workers for missing data); with ``backend =
-            "ray"`` and no ``ray_address``, the CPUs of the local Ray.
-        backend: ``local`` (this process, or worker processes) or ``ray``.
-        ray_address: the Ray cluster to join (``backend = "ray"`` only; None: a local Ray).
-        threads: torch intra-op threads of every fit (recorded as ``extra.torch_threads``).
-        checkpoints, keep: keep the seed-0 models of the entries named in ``keep`` under
-            ``checkpoints`` (:func:`plan_jobs`); with Ray, every worker must see that directory.
-    """
-    from oostraj_bench.evaluation.task_data import load_task
-    from oostraj_bench.infra.progress import progress_bar
-
-    data = data or {}
+def _check_options(plan: Plan, data: dict[str, str], only: set[str] | None, tasks: set[str] | None, backend: str,
+                   workers: int, threads: int, checkpoints: str | Path | None, keep: set[str] | None) -> None:
+    """Refuse, in one line each and before any work, options that do not fit ``plan``: a backend,
+    worker or thread count out of range, ``--data``/``--only``/``--tasks``/``--keep`` naming what
+    the plan lacks, ``--keep`` without ``--checkpoints``, or a model module that cannot be imported."""
     if backend not in BACKENDS:
         raise ConfigError(f"--backend: expected one of {BACKENDS}, got {backend!r}")
     for flag, value in (("--workers", workers), ("--threads", threads)):
@@ -257,6 +239,32 @@ def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None
     for m in plan.models:   # a plan's bad module path is named as the plan's, before any work
         if not only or m.name in only:
             load_model_class(m.model, f"plan model {m.name!r}: model {m.model!r}")
+
+
+def run_plan(plan: Plan, results: str | Path, data: dict[str, str] | None = None, only: set[str] | None = None,
+             progress: bool = True, n_boot: int = 1000, log=print, tasks: set[str] | None = None,
+             workers: int = 1, bootstrap_seed: int | None = None, backend: str = "local",
+             ray_address: str | None = None, threads: int = DEFAULT_THREADS, checkpoints: str | Path | None = None,
+             keep: set[str] | None = None) -> int:
+    """Evaluate every (task, model, seed) of ``plan`` that has no valid record for the task's data
+    in ``results``; return how many were evaluated.
+
+    Args:
+        data: task id -> dataset directory (default: the cache, generated with ``workers`` where missing).
+        only, tasks: restrict to some model names and tasks of the plan.
+        workers: fits side by side (and generation workers for missing data); with ``backend =
+            "ray"`` and no ``ray_address``, the CPUs of the local Ray.
+        backend: ``local`` (this process, or worker processes) or ``ray``.
+        ray_address: the Ray cluster to join (``backend = "ray"`` only; None: a local Ray).
+        threads: torch intra-op threads of every fit (recorded as ``extra.torch_threads``).
+        checkpoints, keep: keep the seed-0 models of the entries named in ``keep`` under
+            ``checkpoints`` (:func:`plan_jobs`); with Ray, every worker must see that directory.
+    """
+    from oostraj_bench.evaluation.task_data import load_task
+    from oostraj_bench.infra.progress import progress_bar
+
+    data = data or {}
+    _check_options(plan, data, only, tasks, backend, workers, threads, checkpoints, keep)
     settings = FitSettings(n_boot=n_boot, bootstrap_seed=bootstrap_seed, threads=threads)
     entries = sum(len(plan.seeds_of(m)) for m in plan.models if not only or m.name in only)
     selected = [t for t in plan.tasks if not tasks or t in tasks]

@@ -13,7 +13,8 @@ import pytest
 
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.samples import WindowSet, WindowSpec
-from oostraj_bench.data.windows import build_windows, leak_violations
+from oostraj_bench.data.windows import build_windows
+from oostraj_bench.data.leakage import leak_violations
 
 TINY = WindowSpec(t_obs=30, t_pred=20, stride=10, max_context=6, min_context=2)
 HAND = WindowSpec(t_obs=10, t_pred=10, stride=10, max_context=4, min_context=2)

@@ -15,7 +15,8 @@ from oostraj_bench.infra.errors import ConfigError, DataError
 from oostraj_bench.infra.config import from_dict
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.samples import Inputs, Truth, WindowSpec, opaque_window_ids
-from oostraj_bench.data.windows import build_windows, check_task_windows, leak_violations
+from oostraj_bench.data.windows import build_windows, check_task_windows
+from oostraj_bench.data.leakage import leak_violations
 
 SPEC = WindowSpec(t_obs=20, t_pred=10, stride=10, max_context=3, min_context=2)
 

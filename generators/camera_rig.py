@@ -144,11 +144,6 @@ def pole_camera(pole: np.ndarray, cfg: CameraConfig) -> Camera:
                             np.radians(cfg.pitch_deg), np.radians(cfg.roll_deg), cfg.width, cfg.height)
 
 
-def place_static_camera(junctions: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> Camera:
-    """A static camera at a seeded junction of ``junctions`` (J, 2) metres."""
-    return pole_camera(junction_pole(junctions, cfg, rng), cfg)
-
-
 def grid_junctions(grid_number: int, grid_length: float) -> np.ndarray:
     """The junctions (J, 2) metres of a SUMO grid of ``grid_number`` x ``grid_number`` junctions
     ``grid_length`` apart, as :func:`generators.sumo_scenario.build_scenario` builds it (outer streets

@@ -20,7 +20,7 @@ from oostraj_bench.generators.buildings import BuildingsConfig
 from oostraj_bench.generators.camera_rig import CameraConfig
 from oostraj_bench.generators.scene_draws import SceneDraw
 from oostraj_bench.generators.sources import SceneSource, scene_source, source_names, source_tables
-from oostraj_bench.generators.visibility import VisibilityConfig
+from oostraj_bench.data.visibility_rule import VisibilityConfig
 
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from oostraj_bench.geometry.camera import box_centers
-from oostraj_bench.data.visibility_rule import VisibilityConfig  # noqa: F401 (the generators' name for it)
+from oostraj_bench.data.visibility_rule import VisibilityConfig
 
 
 def _padded(frame: np.ndarray, sel: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

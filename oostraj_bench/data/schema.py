@@ -97,11 +97,23 @@ TABLE_SCHEMAS = {"agents": AGENTS_SCHEMA, "tracks": TRACKS_SCHEMA, "cameras": CA
 class DatasetMeta:
     """The contents of ``dataset.json``.
 
-    ``splits`` maps ``train``/``val``/``test`` to lists of scene ids; ``config`` is the full
-    generator or import config and ``noise`` the sensor-noise config, both as plain dicts.
-    ``content_hash`` is the dataset's identity (:mod:`oostraj_bench.data.identity`): the sha256 over
-    the Parquet files' digest ``data_hash`` and the task-defining metadata; both are filled in on
-    write.
+    Attributes:
+        name: the task's name (a slug).
+        source: the scene source or importer that made it (``sumo``, ``highway-env``, ``vifi``, ...).
+        source_version: that source's version (SUMO's, the label format's).
+        hz: frames per second.
+        splits: ``train``/``val``/``test`` -> scene ids.
+        config: the full generator or import config, every default filled in (plain dict).
+        noise: the sensor-noise config (plain dict).
+        camera_mode: ``static``, ``ego`` or ``unknown``.
+        created_with: what made it (package and stack versions, machine, CPU dispatch); not part
+            of the identity.
+        schema_version: :data:`SCHEMA_VERSION`.
+        content_hash: the dataset's identity (:mod:`oostraj_bench.data.identity`): sha256 over
+            ``data_hash`` and the task-defining metadata; filled in on write.
+        extra: what a source adds (image size, buildings, camera separation, import notes).
+        data_hash: sha256 over the Parquet files' bytes; filled in on write.
+        file_digests: sha256 of each table file by name; not part of the identity.
     """
 
     name: str

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oostraj_bench.generators.visibility import VisibilityConfig, occlusion_fraction, visibility
+from oostraj_bench.generators.visibility import occlusion_fraction, visibility
+from oostraj_bench.data.visibility_rule import VisibilityConfig
 from oostraj_bench.infra.errors import ConfigError
 
 

@@ -102,3 +102,18 @@ def test_readmes_leaderboard_summary_is_the_records() -> None:
     out = subprocess.run([sys.executable, str(REPO / "docs" / "readme_tables.py"), "--check"], capture_output=True,
                          text=True, cwd=REPO)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_readmes_submission_example_runs_through_the_harness(tiny_dataset: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """The model class README shows is a working submission, as written."""
+    from oostraj_bench.evaluation.harness import evaluate
+    from oostraj_bench.evaluation.task_data import load_task
+
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?class MyModel.*?)```", text, re.S)
+    assert code, "README has no MyModel example"
+    (tmp_path / "readme_model.py").write_text(code.group(1), encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    rec = evaluate(load_task(None, data=tiny_dataset, progress=False), "readme_model:MyModel", {"hidden": 8}, n_boot=20)
+    assert rec.score.metrics["sum"].n_windows == rec.n_windows["test"] > 0

@@ -54,6 +54,26 @@ def evaluate(
     directory), the fitted model is kept there as a checkpoint before it predicts (replacing one
     there), so that ``evaluate --checkpoint`` scores this record's very model. ``bootstrap_seed``
     seeds the intervals (default :data:`DEFAULT_BOOTSTRAP_SEED`, whatever the run seed).
+
+    Args:
+        task: the task's data (:func:`~oostraj_bench.evaluation.task_data.load_task`).
+        model_spec: ``module:Class`` of the submission (None with ``checkpoint``).
+        config: the constructor's keyword arguments.
+        seed: the run's seed (passed to the constructor where it takes one; orders the test windows).
+        name: the board's name of the row (default: the class name).
+        n_boot: scene-bootstrap resamples of the intervals.
+        reference: mark the record as a reference row, not a submission.
+        checkpoint: a directory from :func:`~oostraj_bench.evaluation.fitting.train` to load.
+        bootstrap_seed: the intervals' seed.
+        keep: a directory to keep the fitted model in.
+
+    Returns:
+        The :class:`~oostraj_bench.evaluation.results.ResultRecord` (not written: see
+        :func:`evaluate_and_write`).
+
+    Raises:
+        ModelError: the model failed, returned a malformed prediction, or broke the per-window
+            protocol (one line naming the window).
     """
     bootstrap_seed = DEFAULT_BOOTSTRAP_SEED if bootstrap_seed is None else bootstrap_seed
     model_spec = canonical_model(model_spec) if model_spec is not None else None

@@ -35,7 +35,17 @@ def load_task(task_id: str | None, data: str | Path | None = None, workers: int 
     (``dataset.json``), so a dataset is self-describing and its windows are fixed by its data. With
     ``data``, ``task_id`` may be None (the dataset names its task) or a task that is not
     registered (a custom task); a dataset named like a registered task must hold that task's
-    config (:func:`~oostraj_bench.data.tasks.check_official`).
+    config (:func:`~oostraj_bench.evaluation.catalogue.check_official`).
+
+    Args:
+        task_id: a task id, or None with ``data``.
+        data: a dataset directory (default: the registered task's cache, generated on first use).
+        workers: generation workers where the cache must be filled.
+        progress: show progress bars.
+        registry: the tasks (default: the built-in catalogue).
+
+    Returns:
+        :class:`TaskData`: the dataset and its train, val and test :class:`WindowSet`.
     """
     reg = registry or default_registry()
     if data is not None:

@@ -117,3 +117,33 @@ def test_readmes_submission_example_runs_through_the_harness(tiny_dataset: Path,
     monkeypatch.syspath_prepend(str(tmp_path))
     rec = evaluate(load_task(None, data=tiny_dataset, progress=False), "readme_model:MyModel", {"hidden": 8}, n_boot=20)
     assert rec.score.metrics["sum"].n_windows == rec.n_windows["test"] > 0
+
+
+#: A qualified cross-reference in a docstring: ``:func:`~oostraj_bench.data.windows.build_windows```.
+XREF = re.compile(r":(?:func|class|mod|data|attr|meth):`~?((?:oostraj_bench|generators|baselines)\.[\w.]+)`")
+
+
+def test_every_qualified_reference_in_a_docstring_resolves() -> None:
+    """A docstring that names ``oostraj_bench.x.y.name`` (or the short ``generators.x.name``) names
+    something that exists: a module moved or renamed leaves no stale reference behind."""
+    refs = set()
+    for folder in ("oostraj_bench", "generators", "baselines"):
+        for path in (REPO / folder).rglob("*.py"):
+            refs |= set(XREF.findall(path.read_text(encoding="utf-8")))
+    bad = []
+    for ref in sorted(refs):
+        parts = ("oostraj_bench." + ref if ref.split(".")[0] in ("generators", "baselines") else ref).split(".")
+        for i in range(len(parts), 0, -1):
+            try:
+                obj = importlib.import_module(".".join(parts[:i]))
+            except ImportError:
+                continue
+            try:
+                for attr in parts[i:]:
+                    obj = getattr(obj, attr)
+            except AttributeError:
+                bad.append(ref)
+            break
+        else:
+            bad.append(ref)
+    assert not bad, f"docstrings name what does not exist: {bad}"

@@ -8,7 +8,7 @@ A model follows the scikit-learn habit::
         def predict(self, inputs: Inputs) -> Prediction: ...
 
 It is named on the command line as ``module:Class``. ``fit`` sees windows with their truth;
-``predict`` sees only :class:`~oostraj_bench.data.windows.Inputs`. ``val`` is None where the task's
+``predict`` sees only :class:`~oostraj_bench.data.samples.Inputs`. ``val`` is None where the task's
 validation split has no eligible window. If ``__init__`` accepts a ``seed``
 keyword (by name, or through ``**kwargs``) the harness passes the run's seed.
 """

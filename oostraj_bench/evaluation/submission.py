@@ -3,11 +3,11 @@ validate it strictly against the task's windows.
 
 The exported inputs format (``inputs.npz``, :data:`INPUTS_FORMAT_VERSION`), defined here once:
 ``format_version`` (0-d int), ``task_hash`` (0-d str, the task's content hash), ``split`` (0-d
-str) and one array per :class:`~oostraj_bench.data.windows.Inputs` field under its own name
+str) and one array per :class:`~oostraj_bench.data.samples.Inputs` field under its own name
 (``window_id`` (B,) the opaque window ids; string arrays as unicode, ``dt``/``horizon`` 0-d,
 ``image_size`` (2,)). Optional fields (``calib_*``, ``ego_*``) are written where not None; an
 absent array means None. A train or val export with truth (``oostraj export-inputs
---with-truth``) adds one array per :class:`~oostraj_bench.data.windows.Truth` field under the prefix
+--with-truth``) adds one array per :class:`~oostraj_bench.data.samples.Truth` field under the prefix
 ``truth_`` (``truth_box_obs``, ``truth_box_future``, ``truth_world_obs``, ``truth_world_future``,
 ``truth_reason``, ``truth_noise_rms``, the ids ``truth_scene_id``, ``truth_start``,
 ``truth_target_id``, and ``truth_camera_P`` where the camera is known), row by row the same

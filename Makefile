@@ -32,7 +32,7 @@ lock:
 check-identities: $(STAMP)
 	$(BIN)/python benchmarks/check_identities.py --workers 2
 
-# The demo, in two acts (issue 15; baselines/configs/demo.toml, fits side by side on both cores):
+# The demo, in two acts (baselines/configs/demo.toml, fits side by side on both cores):
 # 1. a camera per scene (synth-urban-static-v2-mini): reading a camera from a handful of pairs,
 # geometry (CalibratedPinhole, RigPose) comes near the true-camera reference and the learned models
 # sit at the floor; 2. one fixed camera for every scene (the paper's regime,
@@ -70,9 +70,9 @@ bench: $(STAMP)
 bench-paper: $(STAMP)
 	$(BIN)/python benchmarks/training.py --paper-budget 5
 
-# Regenerate the published board. The v2 tasks (issue 11: leak-free windows, per-window protocol,
+# Regenerate the published board. The v2 tasks (leak-free windows, per-window protocol,
 # distinct cameras): the floors, the geometric baselines and the default OOSTraj (3 seeds) of
-# baselines/configs/board_v2.toml, and the moving-camera v2 tasks (issue 12: ego inputs) with
+# baselines/configs/board_v2.toml, and the moving-camera v2 tasks (ego inputs) with
 # baselines/configs/board_ego_v2.toml (keeping the seed-0 OOSTraj and RigPose models in
 # leaderboard/checkpoints), Table 1 on the fixed-camera task (paper_table1_fixed.toml), then the
 # paper's Tables 1-3 on the five v2 tasks

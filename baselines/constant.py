@@ -6,10 +6,11 @@ in :mod:`baselines.geometric`); the future holds the last sensor position (``mod
 continues the velocity of the last ``velocity_window`` raw samples (``mode="velocity"``). It shows
 what the sensor alone gives once mapped into the image.
 
-The **floors** ignore the target's sensor track entirely, so a model that does not beat them does
-not use it: ``MeanBox`` predicts the training split's mean target box of the target's agent type
-on every frame; ``ContextMean`` the mean of the window's context agents' last observed boxes.
-Both predict each window from its own ``Inputs`` alone.
+The **floors** use next to nothing of the target's sensor track, so a model that does not beat
+them does not use it: ``MeanBox`` predicts the training split's mean target box of the target's
+agent type on every frame; ``ContextMean`` the mean of the window's context agents' last observed
+boxes; ``NearestContext`` the last box of the context agent whose GPS lies nearest the target's
+(the target's track read once, for that choice). Each predicts a window from its own ``Inputs``.
 """
 
 from __future__ import annotations
@@ -124,3 +125,37 @@ class ContextMean:
         total = np.where(mask[..., None], last, 0.0).sum(axis=1)                   # masked slots never enter
         box = np.where(n[:, None] > 0, total / np.maximum(n, 1)[:, None], self.fallback[None, :])
         return _constant_prediction(box, inputs)
+
+
+class NearestContext:
+    """Floor that reads the context agents' GPS: on every frame, the box of the context agent whose
+    sensor position at the last observed frame lies nearest the target's sensor position there.
+
+    The target's own track enters only through that one choice, so a model that reads the camera
+    from the context pairs must beat it. Only the context slots where ``context_mask`` is True (and
+    whose last sensor position is finite) count; ties go to the lower slot. A window without such
+    an agent gets the training split's mean target box.
+    """
+
+    def __init__(self) -> None:
+        self.fallback: np.ndarray | None = None
+
+    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
+        """The fallback box (4,) px: the mean true target box over the training windows."""
+        self.fallback = _mean_box(np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1))
+        if not np.isfinite(self.fallback).all():
+            raise ValueError("NearestContext: the training split has no finite target box")
+
+    def predict(self, inputs: Inputs) -> Prediction:
+        if self.fallback is None:
+            raise ModelError("NearestContext: predict() before fit()")
+        target = inputs.target_sensor[:, -1, :].astype(np.float64)                # (B, 2) m
+        context = inputs.context_sensor[:, :, -1, :].astype(np.float64)           # (B, N, 2) m
+        d2 = np.sum((context - target[:, None, :]) ** 2, axis=-1)                 # (B, N) m^2
+        usable = np.asarray(inputs.context_mask, bool) & np.isfinite(d2)
+        d2 = np.where(usable, d2, np.inf)
+        nearest = np.argmin(d2, axis=1)                                           # (B,) first of ties
+        last = inputs.context_box[np.arange(len(inputs)), nearest, -1, :].astype(np.float64)   # (B, 4) px
+        box = np.where(usable.any(axis=1)[:, None], last, self.fallback[None, :])
+        return _constant_prediction(box, inputs)
+

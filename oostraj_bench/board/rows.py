@@ -58,7 +58,8 @@ DISTRIBUTION_COLUMNS = (("sum_median", "SUM median"), ("sum_worst1pct_share", "w
 
 #: The floors, by model spec: predictions that ignore the target's sensor track, shown as
 #: reference rows; every submission is compared with the better of them.
-FLOOR_MODELS = {"baselines.constant:MeanBox": "MeanBox", "baselines.constant:ContextMean": "ContextMean"}
+FLOOR_MODELS = {"baselines.constant:MeanBox": "MeanBox", "baselines.constant:ContextMean": "ContextMean",
+                "baselines.constant:NearestContext": "NearestContext"}
 
 
 #: Footnote symbols of the reasons a row's per-window protocol was not checked, in order of use.

@@ -1,4 +1,5 @@
-"""The floors of every board: MeanBox and ContextMean ignore the target's sensor track entirely."""
+"""The floors of every board: MeanBox and ContextMean ignore the target's sensor track entirely;
+NearestContext reads it once, to choose the context agent nearest the target."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oostraj_bench.baselines.constant import ContextMean, MeanBox
+from oostraj_bench.baselines.constant import ContextMean, MeanBox, NearestContext
 from conftest import synthetic_dataset
 from oostraj_bench.evaluation.protocol import validate_prediction
 from oostraj_bench.data.storage import read_dataset
@@ -123,7 +124,70 @@ def test_floors_run_through_the_harness(tmp_path: Path, tiny_dataset: Path) -> N
     from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task("tiny-test", data=tiny_dataset, progress=False)
-    for spec in ("baselines.constant:MeanBox", "baselines.constant:ContextMean"):
+    for spec in ("baselines.constant:MeanBox", "baselines.constant:ContextMean", "baselines.constant:NearestContext"):
         rec = evaluate(task, spec, n_boot=20)
         assert not rec.reference and rec.score.metrics["sum"].n_windows == len(task.test)
         assert np.isfinite(rec.score.metrics["sum"].mean)
+
+
+def _placed(inputs, where: np.ndarray):
+    """``inputs`` with every context slot's last sensor position moved to ``where`` (B, N, 2) m
+    and the target's last one to the origin."""
+    ctx = inputs.context_sensor.copy()
+    ctx[:, :, -1] = where
+    tgt = inputs.target_sensor.copy()
+    tgt[:, -1] = 0.0
+    return replace(inputs, context_sensor=ctx, target_sensor=tgt)
+
+
+def test_nearest_context_is_the_last_box_of_the_context_agent_nearest_the_target(windows) -> None:
+    train, test = windows
+    model = NearestContext()
+    model.fit(train)
+    inputs = test.inputs
+    B, N = inputs.context_mask.shape
+    rng = np.random.default_rng(3)
+    want = np.zeros((B, 4))
+    where = rng.uniform(20.0, 60.0, (B, N, 2)).astype(np.float32)
+    for b in range(B):
+        slots = np.flatnonzero(inputs.context_mask[b])
+        k = slots[-1]                                   # the last filled slot is made the nearest
+        where[b, k] = (1.0, -1.0)
+        empty = np.flatnonzero(~inputs.context_mask[b])
+        where[b, empty] = 0.0                           # an empty slot at the target never counts
+        want[b] = inputs.context_box[b, k, -1]
+    pred = validate_prediction(model.predict(_placed(inputs, where)), inputs, "NearestContext")
+    for b in range(B):
+        np.testing.assert_allclose(pred.denoised_box[b], np.tile(want[b], (SPEC.t_obs, 1)), rtol=1e-6)
+        np.testing.assert_allclose(pred.future_box[b], np.tile(want[b], (SPEC.t_pred, 1)), rtol=1e-6)
+    # It reads the target's position: moving the target next to another agent changes the box.
+    far = where.copy()
+    for b in range(B):
+        j = np.flatnonzero(inputs.context_mask[b])[0]
+        far[b, j] = (0.5, 0.5)
+    other = model.predict(_placed(inputs, far))
+    assert not np.allclose(other.future_box, pred.future_box)
+    # Per window: a window predicted alone gets what it got in the batch.
+    moved = _placed(inputs, where)
+    for b in range(B):
+        alone = model.predict(take_one(moved, b))
+        np.testing.assert_array_equal(alone.future_box[0], pred.future_box[b])
+
+
+def take_one(inputs, b: int):
+    from oostraj_bench.data.samples import take_windows
+
+    return take_windows(inputs, np.array([b]))
+
+
+def test_nearest_context_without_context_falls_back_to_the_training_mean(windows) -> None:
+    train, test = windows
+    model = NearestContext()
+    model.fit(_hand_train(train))
+    mask = test.inputs.context_mask.copy()
+    mask[1] = False
+    pred = model.predict(replace(test.inputs, context_mask=mask))
+    np.testing.assert_allclose(pred.future_box[1], np.tile(OVERALL, (SPEC.t_pred, 1)), rtol=1e-9)
+    assert np.isfinite(pred.denoised_box).all()
+    with pytest.raises(ModelError, match="predict\\(\\) before fit\\(\\)"):
+        NearestContext().predict(test.inputs)

@@ -79,7 +79,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for seed in seeds:
         rec, path = evaluate_and_write(task, args.model, args.results, config=config, seed=seed,
                                        name=args.name, n_boot=args.n_boot, checkpoint=args.checkpoint,
-                                       bootstrap_seed=args.bootstrap_seed)
+                                       bootstrap_seed=args.bootstrap_seed, control=args.control)
         sums.append(rec.score.mean("sum"))
         print(_summary(rec, path))
     if len(seeds) > 1:

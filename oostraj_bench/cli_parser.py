@@ -216,6 +216,9 @@ def _evaluate(s: argparse.ArgumentParser) -> None:
     _seed_arg(s)
     s.add_argument("--seeds", help="several seeds, e.g. 0,1,2: one record each; the board shows mean and spread")
     s.add_argument("--name", help="display name on the board (default: the class name)")
+    s.add_argument("--control", choices=("shuffled-target",), help="score the model under a control: "
+                   "shuffled-target gives every test window another window's target sensor track; the record "
+                   "is a control row, never a submission")
     _results_arg(s)
     _data_arg(s)
     _workers_arg(s)

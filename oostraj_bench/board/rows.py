@@ -104,9 +104,14 @@ class Row:
         return self.reference and any("parameters" in r.config for r in self.records)
 
     @property
+    def control(self) -> bool:
+        """A control run (``extra.control``: a model scored on altered inputs), never ranked."""
+        return any(r.extra.get("control") for r in self.records)
+
+    @property
     def submission(self) -> bool:
-        """Neither a reference nor a floor: a row that is ranked, bolded and marked."""
-        return not (self.reference or self.floor)
+        """Neither a reference, a floor nor a control: a row that is ranked, bolded and marked."""
+        return not (self.reference or self.floor or self.control)
 
     def distribution(self, key: str) -> float:
         """``score.distribution[key]``, the mean over seeds; NaN where no record has it."""
@@ -197,6 +202,8 @@ def distribution_cells(row: Row) -> list[tuple[float, str]]:
 
 def row_label(row: Row) -> str:
     """The row's label as a table shows it, with what kind of row it is where it is not a submission."""
+    if row.control:
+        return f"{row.label} (not a submission)"
     if row.floor:
         return f"{row.label} (floor, not a submission)"
     if row.untuned:

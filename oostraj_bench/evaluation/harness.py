@@ -23,6 +23,7 @@ from oostraj_bench.infra.errors import DataError, ScoringError, TaskError
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.names import canonical_model
 from oostraj_bench.evaluation.protocol import validate_prediction
+from oostraj_bench.evaluation.controls import CONTROL_SUFFIX, apply_control, check_control
 from oostraj_bench.evaluation.examples import example_payload
 from oostraj_bench.evaluation.reference import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, motions, process_noise,
                                                 reference_predict)
@@ -46,6 +47,7 @@ def evaluate(
     checkpoint: str | Path | None = None,
     bootstrap_seed: int | None = None,
     keep: str | Path | None = None,
+    control: str | None = None,
 ) -> ResultRecord:
     """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test.
 
@@ -66,6 +68,8 @@ def evaluate(
         checkpoint: a directory from :func:`~oostraj_bench.evaluation.fitting.train` to load.
         bootstrap_seed: the intervals' seed.
         keep: a directory to keep the fitted model in.
+        control: score the model under a control (:mod:`~oostraj_bench.evaluation.controls`): the
+            record is a control row, named with the control, never a submission.
 
     Returns:
         The :class:`~oostraj_bench.evaluation.results.ResultRecord` (not written: see
@@ -77,6 +81,7 @@ def evaluate(
     """
     bootstrap_seed = DEFAULT_BOOTSTRAP_SEED if bootstrap_seed is None else bootstrap_seed
     model_spec = canonical_model(model_spec) if model_spec is not None else None
+    check_control(control)
     if checkpoint is not None:
         model, meta = load_checkpoint(task, checkpoint, model_spec)
         model_spec, config, seed, timing = meta.model, dict(meta.config), meta.seed, dict(meta.timing)
@@ -88,11 +93,17 @@ def evaluate(
         model, timing = fit_model(task, model_spec, config, seed)
         if keep is not None:
             keep_checkpoint(task, model, model_spec, config, seed, timing, keep, overwrite=True)
-    pred, pred_timing, protocol = predict_per_window(model, model_spec, task.test.inputs, seed,
-                                                     task.dataset.meta.content_hash)
+    inputs, controlled = task.test.inputs, None
+    if control is not None:
+        inputs, controlled = apply_control(control, inputs, seed, task.dataset.meta.content_hash)
+    pred, pred_timing, protocol = predict_per_window(model, model_spec, inputs, seed, task.dataset.meta.content_hash)
     timing.update(pred_timing)
-    return _record(task, pred, model_spec=model_spec, name=name or model_spec.split(":")[1], config=config, seed=seed,
-                   timing=timing, n_boot=n_boot, bootstrap_seed=bootstrap_seed, reference=reference, protocol=protocol)
+    name = (name or model_spec.split(":")[1]) + (CONTROL_SUFFIX[control] if control else "")
+    rec = _record(task, pred, model_spec=model_spec, name=name, config=config, seed=seed, timing=timing,
+                  n_boot=n_boot, bootstrap_seed=bootstrap_seed, reference=reference, protocol=protocol)
+    if controlled is not None:
+        rec.extra["control"] = controlled
+    return rec
 
 
 def score_predictions(task: TaskData, path: str | Path, name: str | None = None, seed: int = 0,

@@ -57,7 +57,7 @@ def _md_overview(boards: list[Board]) -> list[str]:
                                        for t, a, i in zip(ov.tasks, ov.anchors, ov.ids)) + " |",
              "|---|" + "---|" * len(ov.tasks)]
     for r in ov.rows:
-        name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*"}.get(r.kind, "")
+        name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*", "control": " *(control)*"}.get(r.kind, "")
         cells = [(f"**{c.text}**" if c.best else c.text) + (f" {BELOW_FLOOR}" if c.below_floor else "") for c in r.cells]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines + [""]

@@ -47,7 +47,7 @@ class Overview:
     ids: tuple[str, ...] = ()
 
 
-_KIND_ORDER = {"reference": 0, "submission": 1, "floor": 2}
+_KIND_ORDER = {"reference": 0, "submission": 1, "floor": 2, "control": 3}
 _MISSING = OverviewCell(float("nan"), "–", False, False)
 
 
@@ -65,7 +65,8 @@ def overview(boards: list[Board]) -> Overview:
         for row, syms in zip(board.rows, marks.symbols):
             v = row.value("sum")[0]
             text = fmt_sig(v)
-            kind = "reference" if row.reference else "floor" if row.floor else "submission"
+            kind = ("reference" if row.reference else "floor" if row.floor else "control" if row.control
+                    else "submission")
             kinds.setdefault(row.label, kind)
             by_label.setdefault(row.label, {})[j] = OverviewCell(
                 v, text, kind == "submission" and text == best, BELOW_FLOOR in syms)

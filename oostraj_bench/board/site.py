@@ -81,7 +81,7 @@ def _v(x: float) -> str:
 
 
 def _row_class(row: Row) -> str:
-    return " class='ref'" if row.reference else " class='floor'" if row.floor else ""
+    return " class='ref'" if row.reference else " class='floor'" if row.floor or row.control else ""
 
 
 def _tag(row: Row) -> str:
@@ -90,6 +90,8 @@ def _tag(row: Row) -> str:
         return "<span class='tag'>floor</span>"
     if row.reference:
         return f"<span class='tag'>reference{', untuned' if row.untuned else ''}</span>"
+    if row.control:
+        return "<span class='tag'>control</span>"
     return ""
 
 
@@ -129,8 +131,9 @@ def overview_html(boards: list[Board]) -> str:
            "last.</p>",
            f"<div class='scroll'><table class='board overview'><thead><tr><th>Model</th>{head}</tr></thead><tbody>"]
     for r in ov.rows:
-        tag = {"reference": "<span class='tag'>reference</span>", "floor": "<span class='tag'>floor</span>"}.get(r.kind, "")
-        cls = {"reference": " class='ref'", "floor": " class='floor'"}.get(r.kind, "")
+        tag = {"reference": "<span class='tag'>reference</span>", "floor": "<span class='tag'>floor</span>",
+               "control": "<span class='tag'>control</span>"}.get(r.kind, "")
+        cls = {"reference": " class='ref'", "floor": " class='floor'", "control": " class='floor'"}.get(r.kind, "")
         cells = []
         for c in r.cells:
             attr = " class='best'" if c.best else " class='below'" if c.below_floor else ""

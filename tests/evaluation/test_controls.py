@@ -57,3 +57,18 @@ def test_a_model_that_reads_the_target_scores_worse_and_a_floor_the_same(task) -
     assert rows[control.name].control and not rows[control.name].submission
     assert rows["CalibratedPinhole"].submission
     assert row_label(rows[control.name]).endswith("(not a submission)")
+
+
+def test_the_board_shows_a_control_as_a_control(task) -> None:
+    from oostraj_bench.board.markdown import render_markdown
+    from oostraj_bench.board.overview import overview
+
+    recs = [evaluate(task, "baselines.constant:MeanBox", n_boot=20),
+            evaluate(task, "baselines.calibrated:CalibratedPinhole", n_boot=20),
+            evaluate(task, "baselines.calibrated:CalibratedPinhole", n_boot=20, control="shuffled-target")]
+    boards = group_rows(recs)
+    kinds = {r.label: r.kind for r in overview(boards).rows}
+    assert kinds["CalibratedPinhole (control: shuffled target)"] == "control"
+    assert kinds["CalibratedPinhole"] == "submission"
+    md = render_markdown(recs)
+    assert "CalibratedPinhole (control: shuffled target) (not a submission)" in md

@@ -30,7 +30,8 @@ START, END = "<!-- summary:start (python docs/readme_tables.py) -->", "<!-- summ
 
 #: The rows shown, by board label, in this order.
 ROWS = ("True-camera reference", "RigPose", "EgoPinhole", "CalibratedPinhole", "HomographyCV", "OOSTraj",
-        "OOSTraj (projective VPP) (paper's inputs)", "MeanBox", "ContextMean", "NearestContext")
+        "OOSTraj (projective VPP) (paper's inputs)", "MeanBox", "ContextMean", "NearestContext",
+        "RigPose (control: shuffled target)")
 
 
 def _short(label: str) -> str:

@@ -100,12 +100,9 @@ class MeanBox:
         return _constant_prediction(box, inputs)
 
 
-class ContextMean:
-    """Floor: the mean of the window's context agents' boxes at the last observation frame, on every frame.
-
-    Only the context slots where ``context_mask`` is True count. A window without any context
-    agent gets the training split's mean target box (the one number ``fit`` learns).
-    """
+class _ContextFloor:
+    """What the context floors share: the one number ``fit`` learns, the training split's mean
+    target box, for the windows whose context gives nothing."""
 
     def __init__(self) -> None:
         self.fallback: np.ndarray | None = None
@@ -114,20 +111,33 @@ class ContextMean:
         """The fallback box (4,) px: the mean true target box over the training windows."""
         self.fallback = _mean_box(np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1))
         if not np.isfinite(self.fallback).all():
-            raise ValueError("ContextMean: the training split has no finite target box")
+            raise ValueError(f"{type(self).__name__}: the training split has no finite target box")
+
+    def fitted_fallback(self) -> np.ndarray:
+        """The fallback box (4,) px; a one-line ModelError before ``fit``."""
+        if self.fallback is None:
+            raise ModelError(f"{type(self).__name__}: predict() before fit()")
+        return self.fallback
+
+
+class ContextMean(_ContextFloor):
+    """Floor: the mean of the window's context agents' boxes at the last observation frame, on every frame.
+
+    Only the context slots where ``context_mask`` is True count. A window without any context
+    agent gets the training split's mean target box (the one number ``fit`` learns).
+    """
 
     def predict(self, inputs: Inputs) -> Prediction:
-        if self.fallback is None:
-            raise ModelError("ContextMean: predict() before fit()")
+        fallback = self.fitted_fallback()
         last = inputs.context_box[:, :, -1, :].astype(np.float64)                  # (B, N, 4)
         mask = np.asarray(inputs.context_mask, bool)                               # (B, N)
         n = mask.sum(axis=1)                                                       # (B,)
         total = np.where(mask[..., None], last, 0.0).sum(axis=1)                   # masked slots never enter
-        box = np.where(n[:, None] > 0, total / np.maximum(n, 1)[:, None], self.fallback[None, :])
+        box = np.where(n[:, None] > 0, total / np.maximum(n, 1)[:, None], fallback[None, :])
         return _constant_prediction(box, inputs)
 
 
-class NearestContext:
+class NearestContext(_ContextFloor):
     """Floor that reads the context agents' GPS: on every frame, the box of the context agent whose
     sensor position at the last observed frame lies nearest the target's sensor position there.
 
@@ -137,18 +147,8 @@ class NearestContext:
     an agent gets the training split's mean target box.
     """
 
-    def __init__(self) -> None:
-        self.fallback: np.ndarray | None = None
-
-    def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
-        """The fallback box (4,) px: the mean true target box over the training windows."""
-        self.fallback = _mean_box(np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1))
-        if not np.isfinite(self.fallback).all():
-            raise ValueError("NearestContext: the training split has no finite target box")
-
     def predict(self, inputs: Inputs) -> Prediction:
-        if self.fallback is None:
-            raise ModelError("NearestContext: predict() before fit()")
+        fallback = self.fitted_fallback()
         target = inputs.target_sensor[:, -1, :].astype(np.float64)                # (B, 2) m
         context = inputs.context_sensor[:, :, -1, :].astype(np.float64)           # (B, N, 2) m
         d2 = np.sum((context - target[:, None, :]) ** 2, axis=-1)                 # (B, N) m^2
@@ -156,6 +156,6 @@ class NearestContext:
         d2 = np.where(usable, d2, np.inf)
         nearest = np.argmin(d2, axis=1)                                           # (B,) first of ties
         last = inputs.context_box[np.arange(len(inputs)), nearest, -1, :].astype(np.float64)   # (B, 4) px
-        box = np.where(usable.any(axis=1)[:, None], last, self.fallback[None, :])
+        box = np.where(usable.any(axis=1)[:, None], last, fallback[None, :])
         return _constant_prediction(box, inputs)
 

@@ -88,9 +88,10 @@ def test_context_mean_is_the_mean_of_the_masked_last_boxes(windows) -> None:
     np.testing.assert_array_equal(again.future_box, pred.future_box)
 
 
-def test_context_mean_without_context_falls_back_to_the_training_mean(windows) -> None:
+@pytest.mark.parametrize("cls", [ContextMean, NearestContext])
+def test_context_floors_without_context_fall_back_to_the_training_mean(windows, cls) -> None:
     train, test = windows
-    model = ContextMean()
+    model = cls()
     model.fit(_hand_train(train))
     mask = test.inputs.context_mask.copy()
     mask[1] = False
@@ -98,6 +99,8 @@ def test_context_mean_without_context_falls_back_to_the_training_mean(windows) -
     np.testing.assert_allclose(pred.denoised_box[1], np.tile(OVERALL, (SPEC.t_obs, 1)), rtol=1e-9)
     np.testing.assert_allclose(pred.future_box[1], np.tile(OVERALL, (SPEC.t_pred, 1)), rtol=1e-9)
     assert np.isfinite(pred.denoised_box).all()
+    with pytest.raises(ModelError, match=rf"^{cls.__name__}: predict\(\) before fit\(\)$"):
+        cls().predict(test.inputs)
 
 
 @pytest.mark.parametrize("cls", [MeanBox, ContextMean])
@@ -178,16 +181,3 @@ def take_one(inputs, b: int):
     from oostraj_bench.data.samples import take_windows
 
     return take_windows(inputs, np.array([b]))
-
-
-def test_nearest_context_without_context_falls_back_to_the_training_mean(windows) -> None:
-    train, test = windows
-    model = NearestContext()
-    model.fit(_hand_train(train))
-    mask = test.inputs.context_mask.copy()
-    mask[1] = False
-    pred = model.predict(replace(test.inputs, context_mask=mask))
-    np.testing.assert_allclose(pred.future_box[1], np.tile(OVERALL, (SPEC.t_pred, 1)), rtol=1e-9)
-    assert np.isfinite(pred.denoised_box).all()
-    with pytest.raises(ModelError, match="predict\\(\\) before fit\\(\\)"):
-        NearestContext().predict(test.inputs)

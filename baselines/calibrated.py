@@ -15,7 +15,9 @@ On the ``-calib`` track, where ``inputs.calib_sensor`` is not None, a window als
 causal calibration history: (sensor, box) pairs of other agents seen by the same camera in the
 seconds before the window. Those pairs join the context pairs in every camera fit of that window
 (the rig fits of ``fit`` and the pose fit of ``predict``): the fair form of pooling a scene's
-windows. Without a history (None) the model is exactly the one above.
+windows. Without a history (None) the model is exactly the one above. Where the task gives each window's
+intrinsics (``inputs.camera_K``, the v3 tasks), ``predict`` uses the window's focal length in place
+of the learned one.
 """
 
 from __future__ import annotations
@@ -192,9 +194,10 @@ class CalibratedPinhole:
         H = window_homographies(inputs, "dlt")  # the fallback where a pose fit fails
         for b in range(len(inputs)):
             src, dst = self._window_pairs(inputs, b)
-            pose = fit_pose(src, dst, self.focal_px, self.height_m, size, prior)
+            f = self.focal_px if inputs.camera_K is None else float(inputs.camera_K[b, 0, 0])   # given: a calibrated camera
+            pose = fit_pose(src, dst, f, self.height_m, size, prior)
             if pose is not None:
-                H[b] = rig_homography(pose, self.focal_px, self.height_m, size)
+                H[b] = rig_homography(pose, f, self.height_m, size)
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, inputs.dt, self.velocity_window)
         future = extrapolate(world[:, -1], v, inputs.horizon, inputs.dt)

@@ -56,7 +56,7 @@ class LearnedModel:
 
     def __init__(self, *, d_model: int = 64, layers: int = 2, heads: int = 4, ff: int = 128, dropout: float = 0.1,
                  token_stride: int = 10, epochs: int = 30, batch_size: int = 64, lr: float = 1e-3,
-                 lr_decay: float = 0.9, weight_decay: float = 5e-4, patience: int = 4, max_minutes: float = 10.0,
+                 lr_decay: float = 0.9, weight_decay: float = 5e-4, patience: int = 4, max_minutes: float = 120.0,
                  device: str = "auto", grad_clip: float = 1.0, augment: bool = True, origin: str = "window",
                  seed: int = 0, progress: bool = True) -> None:
         if d_model % heads:
@@ -116,6 +116,10 @@ class LearnedModel:
                              f"frames and {self.shape.n_ctx} context slots, got {T}+{inputs.horizon} and {N}")
         den, fut = predict(self.net, make_batch(inputs, self.norm), T, inputs.horizon, self.train_cfg.device)
         return Prediction(denormalise_boxes(den, self.norm), denormalise_boxes(fut, self.norm))
+
+    def fit_report(self) -> dict[str, Any]:
+        """How the last fit went (:meth:`baselines.training.TrainLog.report`), for the record."""
+        return self.log.report()
 
     # -- checkpoints ------------------------------------------------------------------------
     def save(self, directory: str | Path) -> None:

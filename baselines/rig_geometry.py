@@ -42,22 +42,38 @@ def _rotations(yaw: np.ndarray, pitch: float, roll: float) -> np.ndarray:
 
 
 def projections(pose: np.ndarray, K: np.ndarray, height_m: float, pitch: float, roll: float) -> np.ndarray:
-    """(B, 3, 4) projection matrices of cameras at ``pose`` (B, 3) = ``(x, y, yaw)`` m, m, rad."""
+    """(B, 3, 4) projection matrices of cameras at ``pose`` (B, 3) = ``(x, y, yaw)`` m, m, rad,
+    with intrinsics ``K`` (3, 3), or one per camera (B, 3, 3)."""
     R = _rotations(pose[:, 2], pitch, roll)
     C = np.column_stack([pose[:, 0], pose[:, 1], np.full(len(pose), height_m)])
     t = -np.einsum("bij,bj->bi", R, C)
+    if np.ndim(K) == 3:
+        return np.einsum("bij,bjk->bik", K, np.concatenate([R, t[:, :, None]], axis=2))
     return np.einsum("ij,bjk->bik", K, np.concatenate([R, t[:, :, None]], axis=2))
 
 
-def ground_feet(pix: np.ndarray, K: np.ndarray, height_m: float, pitch: float, roll: float,
-                max_range_m: float) -> np.ndarray:
+def ground_feet(pix: np.ndarray, K: np.ndarray, height_m, pitch, roll, max_range_m: float) -> np.ndarray:
     """Foot pixels (..., 2) cast onto the ground, (..., 2) m in the frame of a camera at the origin
-    heading along +x; NaN above the horizon or beyond ``max_range_m``."""
-    R0 = look_rotation(0.0, pitch, roll)
-    ray_c = np.stack([pix[..., 0], pix[..., 1], np.ones(pix.shape[:-1])], axis=-1) @ np.linalg.inv(K).T
-    ray = ray_c @ R0                                                            # camera -> world axes
+    heading along +x; NaN above the horizon or beyond ``max_range_m``.
+
+    One rig (``K`` (3, 3), scalar ``height_m``, ``pitch``, ``roll`` m, rad), or one per window:
+    ``K`` (B, 3, 3) and any of the others (B,), for pixels (B, ..., 2).
+    """
+    per = np.ndim(K) == 3 or any(np.ndim(v) for v in (height_m, pitch, roll))
+    hom = np.stack([pix[..., 0], pix[..., 1], np.ones(pix.shape[:-1])], axis=-1)
+    if not per:
+        R0 = look_rotation(0.0, pitch, roll)
+        ray = (hom @ np.linalg.inv(K).T) @ R0                                   # camera -> world axes
+        h = height_m
+    else:
+        B = pix.shape[0]
+        R0 = look_rotation(np.zeros(B), np.broadcast_to(np.asarray(pitch, np.float64), (B,)),
+                           np.broadcast_to(np.asarray(roll, np.float64), (B,))).reshape(B, 3, 3)
+        Kinv = np.linalg.inv(np.broadcast_to(np.asarray(K, np.float64), (B, 3, 3)))
+        ray = np.einsum("b...j,bjk->b...k", np.einsum("bij,b...j->b...i", Kinv, hom), R0)
+        h = np.broadcast_to(np.asarray(height_m, np.float64), (B,)).reshape((B,) + (1,) * (pix.ndim - 2))
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = -height_m / ray[..., 2]
+        s = -h / ray[..., 2]
     out = s[..., None] * ray[..., :2]
     bad = ~(ray[..., 2] < -1e-3) | ~(np.linalg.norm(out, axis=-1) <= max_range_m)
     out[bad] = np.nan

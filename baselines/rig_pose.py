@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oostraj_bench.data.samples import Inputs, WindowSet
+from oostraj_bench.data.samples import Inputs, WindowSet, take_windows
 from oostraj_bench.evaluation.reference import (ANY_TYPE, CANDIDATES, Motion, choose_motion, motions, predict_with_cameras, process_noise,
                                              smooth_by_type)
 from oostraj_bench.evaluation.protocol import Prediction
@@ -114,6 +114,10 @@ class RigPose:
             ``windows.calib_stride``; 5, the default of every task here), for their lags.
     """
 
+    #: ``fit`` reads the training windows' true cameras (the rig): the harness gives them, the
+    #: board marks the rows (:data:`oostraj_bench.evaluation.fitting.READS_TRAINING_CAMERAS`).
+    reads_training_cameras = True
+
     def __init__(self, frame_step: int = 5, max_range_m: float = 80.0, huber_m: float = 3.0,
                  align_iterations: int = 6, white_scales: tuple[float, ...] = (1.0, 2.0, 4.0),
                  modes: int = 6, fixed_pose_m: float = 0.5, fixed_pose_deg: float = 1.0,
@@ -150,6 +154,9 @@ class RigPose:
         self.K: np.ndarray | None = None
         self.height_m = self.pitch = self.roll = 0.0
         self.rig_spread: dict[str, float] = {}
+        #: The training rigs differ from scene to scene (a v3 task): the reach is learned through
+        #: each training window's own true camera, not the median rig.
+        self.rig_varies = False
         self.gps: GpsNoiseConfig | None = None
         self.var_white = self.var_bias = 1.0
         self.q: dict[str, float] = {}
@@ -181,6 +188,8 @@ class RigPose:
         self.height_m, self.pitch, self.roll = med["z"], med["pitch"], med["roll"]
         self.rig_spread = {k: float(np.percentile(np.abs(cams[k] - med[k]), 90))
                            for k in ("fx", "fy", "cx", "cy", "z", "pitch", "roll")}
+        self.rig_varies = (self.rig_spread["fx"] > 0.5 or self.rig_spread["z"] > 0.01
+                           or self.rig_spread["pitch"] > 1e-3 or self.rig_spread["roll"] > 1e-3)
         self.fixed_pose = None if moving else self._fixed_pose(cams)
         dt = train.inputs.dt
         every = fix_interval(train.inputs.target_sensor_nearest.astype(np.float64))
@@ -260,7 +269,13 @@ class RigPose:
         true footprint centre (the ``gls`` refinement's independent part)."""
         feet = box_feet(train.truth.box_obs.astype(np.float64))[:, ::self.frame_step]          # (B, T', 2)
         true = train.truth.world_obs.astype(np.float64)[:, ::self.frame_step]
-        ray = rotate(cams["yaw"], ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9))
+        if self.rig_varies:
+            K = np.zeros((len(feet), 3, 3))
+            K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = cams["fx"], cams["fy"], cams["cx"], cams["cy"], 1
+            local = ground_feet(feet, K, cams["z"], cams["pitch"], cams["roll"], 1e9)
+        else:
+            local = ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9)
+        ray = rotate(cams["yaw"], local)
         foot = ray + np.stack([cams["x"], cams["y"]], -1)[:, None]
         along = ((true - foot) * ray).sum(-1) / np.maximum(np.linalg.norm(ray, axis=-1), 1e-9)
         out, var = {}, {}
@@ -307,9 +322,16 @@ class RigPose:
             weight = np.concatenate([weight, np.asarray(inputs.calib_mask, np.float64).reshape(B, -1)], axis=1)
             reach = np.concatenate([reach, np.full((B, M * Tc), self.reach.get("pedestrian", 0.0))], axis=1)
             agent = np.concatenate([agent, N + np.repeat(np.arange(M), Tc)])
-        local = ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, self.max_range_m)
+        local = ground_feet(feet, self.intrinsics(inputs), self.height_m, self.pitch, self.roll, self.max_range_m)
         norm = np.maximum(np.linalg.norm(np.nan_to_num(local), axis=-1, keepdims=True), 1e-9)
         return local + reach[..., None] * np.nan_to_num(local) / norm, world, weight, agent
+
+    def intrinsics(self, inputs: Inputs) -> np.ndarray:
+        """The intrinsics of each window's camera: the given ones (B, 3, 3) where the task gives
+        them (``inputs.camera_K``), else the learned rig's (3, 3)."""
+        if inputs.camera_K is None:
+            return self.K
+        return np.asarray(inputs.camera_K, np.float64)
 
     def fit_poses(self, inputs: Inputs) -> np.ndarray:
         """(B, 3) ``(x, y, yaw)`` of each window's camera, m, m, rad (NaN where the context gives no fit)."""
@@ -333,10 +355,11 @@ class RigPose:
             pose = gls_pose(self._gls_groups(inputs), pose, self.gps_cov, self.gls_iterations)
         return pose
 
-    def _cast(self, box: np.ndarray, reach: np.ndarray) -> np.ndarray:
-        """Foot points of boxes (..., 4) px on the ground in the camera's frame (..., 2) m, moved
-        ``reach`` (...) m further along their rays (NaN above the horizon or out of range)."""
-        local = ground_feet(box_feet(box), self.K, self.height_m, self.pitch, self.roll, self.max_range_m)
+    def _cast(self, box: np.ndarray, reach: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """Foot points of boxes (B, ..., 4) px on the ground in the camera's frame (B, ..., 2) m,
+        moved ``reach`` (B, ...) m further along their rays (NaN above the horizon or out of
+        range), through intrinsics ``K`` (3, 3) or (B, 3, 3)."""
+        local = ground_feet(box_feet(box), K, self.height_m, self.pitch, self.roll, self.max_range_m)
         norm = np.maximum(np.linalg.norm(np.nan_to_num(local), axis=-1, keepdims=True), 1e-9)
         return local + reach[..., None] * local / norm
 
@@ -353,7 +376,8 @@ class RigPose:
         idx = idx.reshape(types.shape)
         reach = np.array([self.reach.get(t, 0.0) for t in kinds])[idx][..., None]
         var = np.array([self.foot_var.get(t, self.foot_var.get("pedestrian", 0.25)) for t in kinds])[idx][..., None]
-        local = self._cast(box, np.broadcast_to(reach, box.shape[:-1]))
+        K = self.intrinsics(inputs)
+        local = self._cast(box, np.broadcast_to(reach, box.shape[:-1]), K)
         ok = (mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0) & np.isfinite(local).all(-1)
               & np.isfinite(world).all(-1))
         groups = [PointGroup(np.nan_to_num(local), np.nan_to_num(world), np.where(ok, var, MISSING_VAR),
@@ -361,7 +385,7 @@ class RigPose:
         if inputs.calib_sensor is not None:
             cbox = inputs.calib_box.astype(np.float64)
             cworld = inputs.calib_sensor.astype(np.float64)
-            clocal = self._cast(cbox, np.full(cbox.shape[:-1], self.reach.get("pedestrian", 0.0)))
+            clocal = self._cast(cbox, np.full(cbox.shape[:-1], self.reach.get("pedestrian", 0.0)), K)
             cok = np.asarray(inputs.calib_mask, bool) & np.isfinite(clocal).all(-1) & np.isfinite(cworld).all(-1)
             cvar = self.foot_var.get("pedestrian", 0.25)
             groups.append(PointGroup(np.nan_to_num(clocal), np.nan_to_num(cworld), np.where(cok, cvar, MISSING_VAR),
@@ -426,7 +450,7 @@ class RigPose:
         missing = ~np.isfinite(pose).all(1)
         if missing.any():   # no context fit: the median camera of the others (rare; a floor-like guess)
             pose[missing] = np.nanmedian(pose, axis=0) if (~missing).any() else 0.0
-        P = projections(pose, self.K, self.height_m, self.pitch, self.roll)
+        P = projections(pose, self.intrinsics(inputs), self.height_m, self.pitch, self.roll)
         L = inputs.target_sensor.shape[1] + inputs.horizon
         P = np.broadcast_to(P[:, None], (len(P), L, 3, 4))
         pred = predict_with_cameras(inputs, P, self.gps, self.q, self.motion)
@@ -445,6 +469,27 @@ class RigPose:
         return Prediction(denoised_box=pred.denoised_box, future_box=np.stack(futures, axis=1),
                           future_prob=probs / probs.sum(1, keepdims=True), denoised_world=pred.denoised_world)
 
+    def _moving_boxes(self, inputs: Inputs, R: np.ndarray, t: np.ndarray, motions: list) -> tuple:
+        """:func:`baselines.rig_pose_ego.moving_boxes` through the learned intrinsics, or, where the
+        task gives each window's (``inputs.camera_K``), through each window's own: windows of one
+        camera at a time."""
+        if inputs.camera_K is None:
+            return moving_boxes(inputs, R, t, self.K, self.gps, self.q, motions, self.moving.smoother)
+        keys, group = np.unique(np.asarray(inputs.camera_K, np.float64).reshape(len(R), 9), axis=0, return_inverse=True)
+        den = smooth = None
+        futures: list[np.ndarray] = []
+        for g, key in enumerate(keys):
+            idx = np.flatnonzero(group.reshape(-1) == g)
+            d, f, sm = moving_boxes(take_windows(inputs, idx), R[idx], t[idx], key.reshape(3, 3), self.gps, self.q,
+                                    motions, self.moving.smoother)
+            if den is None:
+                den, smooth = np.empty((len(R),) + d.shape[1:]), np.empty((len(R),) + sm.shape[1:])
+                futures = [np.empty((len(R),) + x.shape[1:]) for x in f]
+            den[idx], smooth[idx] = d, sm
+            for out, x in zip(futures, f):
+                out[idx] = x
+        return den, futures, smooth
+
     def _predict_moving(self, inputs: Inputs) -> Prediction:
         """A moving camera's prediction: the per-frame cameras of each window's path, the target's
         boxes for each of the modes' motions (:func:`baselines.rig_pose_ego.moving_boxes`)."""
@@ -454,7 +499,7 @@ class RigPose:
         table = {kind: self.mode_table.get(kind, self.mode_table.get(ANY_TYPE)) for kind in sorted(set(types.tolist()))}
         k = min(len(v) for v in table.values()) if self.modes > 1 else 1
         motions = [{kind: v[j][0] for kind, v in table.items()} for j in range(k)]
-        den, futures, smooth = moving_boxes(inputs, R, t, self.K, self.gps, self.q, motions, self.moving.smoother)
+        den, futures, smooth = self._moving_boxes(inputs, R, t, motions)
         if k == 1:
             return Prediction(denoised_box=den, future_box=futures[0], denoised_world=smooth)
         probs = np.zeros((len(types), k))

@@ -35,8 +35,10 @@ class TrainConfig:
         lr_decay: multiplied into the learning rate after every epoch.
         weight_decay: Adam's L2 penalty.
         patience: epochs without a better validation loss before stopping.
-        max_minutes: wall-clock budget of the whole fit (checked after every step; the epoch it
-            ends is still validated).
+        max_minutes: a safety on the wall clock of the whole fit (checked after every step; the
+            epoch it ends is still validated): training is bounded by ``epochs`` and stopped by
+            ``patience``; a fit that reaches this cap says so (``TrainLog.stopped`` begins
+            ``time budget``, and its record and row are marked: :func:`capped`).
         device: ``auto`` (CUDA when present, else CPU), ``cpu`` or ``cuda``.
         grad_clip: gradient-norm clip.
     """
@@ -47,7 +49,7 @@ class TrainConfig:
     lr_decay: float = 0.9
     weight_decay: float = 5e-4
     patience: int = 4
-    max_minutes: float = 10.0
+    max_minutes: float = 120.0
     device: str = "auto"
     grad_clip: float = 1.0
 
@@ -79,6 +81,20 @@ class TrainLog:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    def report(self) -> dict:
+        """What a record keeps of the fit (``extra.training``): the epochs run, the epoch kept, why
+        training stopped, whether the wall-clock safety stopped it, the validation curve (the
+        training loss where there is no val split), rounded to 6 significant digits."""
+        return {"epochs_run": len(self.train_loss), "best_epoch": self.best_epoch + 1, "stopped": self.stopped,
+                "capped": capped(self.stopped), "val_loss": [float(f"{v:.6g}") for v in self.val_loss],
+                "train_loss": [float(f"{v:.6g}") for v in self.train_loss]}
+
+
+def capped(stopped: str) -> bool:
+    """Whether a fit's stop reason (``TrainLog.stopped``) is the wall-clock safety, not the epochs
+    or early stopping."""
+    return stopped.startswith("time budget")
 
 
 def select_device(name: str) -> torch.device:

@@ -24,8 +24,8 @@ from typing import Callable
 import numpy as np
 
 from oostraj_bench.geometry.camera import box_corners, project_boxes
-from oostraj_bench.geometry.noise import (GpsNoiseConfig, OdometryNoiseConfig, simulate_ego_odometry, simulate_gps,
-                                 simulate_odometry)
+from oostraj_bench.geometry.noise import (GpsNoiseConfig, OdometryNoiseConfig, shared_gps_field, simulate_ego_odometry,
+                                          simulate_gps, simulate_odometry)
 from oostraj_bench.data.schema import cameras_columns
 
 from oostraj_bench.generators.buildings import (BuildingsConfig, blocked_fraction, distance_to_buildings, drop_containing,
@@ -40,6 +40,8 @@ from oostraj_bench.generators.scene_draws import WorldTransform
 BUILDINGS_STREAM = 1
 EGO_GPS_STREAM = 3
 EGO_ODOMETRY_STREAM = 4
+SHARED_GPS_STREAM = 5
+PHONE_STREAM = 6
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class CameraView:
             one row per carrier frame for a moving one).
         carrier: the carrier's agent index (-1 for a static camera).
         own: (M_all,) bool, the carrier's rows of the scene (None for a static camera).
+        K: the intrinsics (3, 3) px of the scene's camera.
     """
 
     rows: np.ndarray
@@ -65,6 +68,7 @@ class CameraView:
     cameras: dict[str, np.ndarray]
     carrier: int = -1
     own: np.ndarray | None = None
+    K: np.ndarray | None = None
 
 
 def transformed(rec: RecordedTracks, world: WorldTransform) -> RecordedTracks:
@@ -84,7 +88,7 @@ def static_view(n_rows: int, pose: np.ndarray, cam: CameraConfig, scene_id: str)
     ``n_rows`` rows of the scene."""
     c = pole_camera(pose, cam)
     cameras = cameras_columns(scene_id, np.array([-1]), c.K, c.R[None], c.t[None], c.width, c.height)
-    return CameraView(rows=np.arange(n_rows), R=c.R, t=c.t, centre=c.center, cameras=cameras)
+    return CameraView(rows=np.arange(n_rows), R=c.R, t=c.t, centre=c.center, cameras=cameras, K=c.K)
 
 
 def ego_view(rec: RecordedTracks, carrier: int, cam: CameraConfig, scene_id: str) -> CameraView:
@@ -99,7 +103,7 @@ def ego_view(rec: RecordedTracks, carrier: int, cam: CameraConfig, scene_id: str
     R, t = Re[slot[rec.row_frame[rows]]], te[slot[rec.row_frame[rows]]]
     cameras = cameras_columns(scene_id, frames, cam.K, Re, te, cam.width, cam.height)
     return CameraView(rows=rows, R=R, t=t, centre=-np.einsum("mji,mj->mi", R, t), cameras=cameras,
-                      carrier=carrier, own=own)
+                      carrier=carrier, own=own, K=cam.K)
 
 
 def project(rec: RecordedTracks, rows: np.ndarray, K: np.ndarray, R: np.ndarray,
@@ -114,15 +118,22 @@ def project(rec: RecordedTracks, rows: np.ndarray, K: np.ndarray, R: np.ndarray,
 
 
 def building_occlusion(junctions: np.ndarray, corners: np.ndarray, box: np.ndarray, centre: np.ndarray,
-                       cfg: BuildingsConfig, seed: int, pole: bool) -> tuple[np.ndarray, np.ndarray | None]:
+                       cfg: BuildingsConfig, seed: int, pole: bool,
+                       world: WorldTransform | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """The scene's buildings (B, 5) on the blocks between ``junctions`` (J, 2) metres, from a stream
     of their own, and the fraction (M,) of each box (``corners`` (M, 8, 3)) they hide from the
     camera at ``centre`` ((3,), or (M, 3) per row); 0 where the box is not in front of the camera
     (``box`` (M, 4) NaN). ``pole``: a static camera, whose corner is kept open (a building on it
-    is dropped). None and no buildings where they are disabled."""
+    is dropped). None and no buildings where they are disabled.
+
+    ``world``: the scene's world transform, where ``corners`` and ``centre`` are in its frame and
+    ``junctions`` in the grid's: the buildings stand (and are returned) in the grid's frame, and
+    the sight lines are moved back into it to be tested (a rigid motion keeps every crossing)."""
     if not cfg.enabled:
         return np.zeros((0, 5)), None
     buildings = place_buildings(junctions, cfg, np.random.default_rng([seed, BUILDINGS_STREAM]))
+    if world is not None:
+        corners, centre = world.inverse_points(corners), world.inverse_points(centre)
     if pole:
         buildings = drop_containing(buildings, centre[:2])
     ok = np.isfinite(box).all(axis=1)
@@ -133,35 +144,70 @@ def building_occlusion(junctions: np.ndarray, corners: np.ndarray, box: np.ndarr
     return buildings, blocked
 
 
-def near_buildings(buildings: np.ndarray, within_m: float) -> Callable[[np.ndarray], np.ndarray] | None:
-    """The test "within ``within_m`` metres of one of ``buildings`` (B, 5)" on positions (N, 2) ->
-    (N,) bool, as :func:`oostraj_bench.geometry.noise.simulate_gps` takes it; None without buildings or
-    where ``within_m`` is 0."""
+def stored_buildings(buildings: np.ndarray, world: WorldTransform | None) -> np.ndarray:
+    """The buildings as ``dataset.json`` stores them: (B, 5) ``[x_min, y_min, x_max, y_max,
+    height]`` boxes in the grid's frame without a world transform; with one, their footprints in
+    the scene's frame, (B, 9) ``[x1, y1, x2, y2, x3, y3, x4, y4, height]`` (corners counter-clockwise)."""
+    if world is None or not len(buildings):
+        return buildings
+    b = np.asarray(buildings, np.float64)
+    xs = b[:, [0, 2, 2, 0]]
+    ys = b[:, [1, 1, 3, 3]]
+    x, y = world.xy(xs, ys)
+    return np.concatenate([np.stack([x, y], axis=-1).reshape(len(b), 8), b[:, 4:5]], axis=1)
+
+
+def near_buildings(buildings: np.ndarray, within_m: float,
+                   world: WorldTransform | None = None) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The test "within ``within_m`` metres of one of ``buildings`` (B, 5, the grid's frame)" on
+    positions (N, 2) -> (N,) bool, as :func:`oostraj_bench.geometry.noise.simulate_gps` takes it
+    (positions in ``world``'s frame where given); None without buildings or
+    multipath (``within_m`` = 0)."""
     if not len(buildings) or within_m <= 0:
         return None
-    return lambda p: distance_to_buildings(p, buildings) <= within_m
+    if world is None:
+        return lambda p: distance_to_buildings(p, buildings) <= within_m
+    return lambda p: distance_to_buildings(world.inverse_points(p), buildings) <= within_m
+
+
+def phone_carriers(agent_type: np.ndarray, share: float, seed: int) -> np.ndarray:
+    """(A,) bool: which of a scene's agents (their types (A,)) carry a receiver: every vehicle, and
+    a seeded ``share`` of the pedestrians (one uniform draw per agent index, a stream of its own)."""
+    if share >= 1.0:
+        return np.ones(len(agent_type), bool)
+    u = np.random.default_rng([seed, PHONE_STREAM]).random(len(agent_type))
+    return (np.asarray(agent_type) != "pedestrian") | (u < share)
 
 
 def sensor_readings(agent: np.ndarray, tt: np.ndarray, xy: np.ndarray, sensor: str, gps: GpsNoiseConfig,
                     odometry: OdometryNoiseConfig, seed: int,
-                    buildings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    near: Callable[[np.ndarray], np.ndarray] | None,
+                    carries: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each agent's noisy sensor track on its rows: ``agent`` (M,) agent indices (rows sorted by
     agent, then frame), ``tt`` (M,) seconds, ``xy`` (M, 2) true positions (metres). Returns the
     reading (M, 2) and its nearest-fix resampling (M, 2) (both the track itself for odometry,
     which reports at the frame rate). One stream per agent (``default_rng([seed, agent])``); GPS
-    fixes within ``gps.multipath_near_m`` of a building (B, 5) get multipath outliers."""
+    fixes where ``near`` (:func:`near_buildings`) holds get multipath outliers; the scene's shared
+    GPS error (a stream of its own) is added to every fix. ``carries`` (A,) bool by agent index
+    (:func:`phone_carriers`): an agent without a receiver reads NaN (GPS only)."""
     out = np.empty((len(agent), 2))
     nearest = np.empty((len(agent), 2))
     bounds = np.flatnonzero(np.diff(agent)) + 1
     starts = np.concatenate([[0], bounds])
     ends = np.concatenate([bounds, [len(agent)]])
-    near = near_buildings(buildings, gps.multipath_near_m)
+    shared = None
+    if sensor == "gps" and len(tt):
+        shared = shared_gps_field(gps, float(tt.min()), float(tt.max()),
+                                  np.random.default_rng([seed, SHARED_GPS_STREAM]))
     for i0, i1 in zip(starts, ends):  # one noise draw per agent
         if i1 <= i0:
             continue
+        if sensor == "gps" and carries is not None and not carries[int(agent[i0])]:
+            out[i0:i1] = nearest[i0:i1] = np.nan
+            continue
         agent_rng = np.random.default_rng([seed, int(agent[i0])])
         if sensor == "gps":
-            out[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], gps, agent_rng, near)
+            out[i0:i1], nearest[i0:i1] = simulate_gps(tt[i0:i1], xy[i0:i1], gps, agent_rng, near, shared)
         else:
             out[i0:i1] = nearest[i0:i1] = simulate_odometry(tt[i0:i1], xy[i0:i1], odometry, agent_rng)
     return out, nearest

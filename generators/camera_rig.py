@@ -12,6 +12,7 @@ The default intrinsics are those of the Vi-Fi dataset's ZED camera (1280x720).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
@@ -54,6 +55,12 @@ class CameraConfig:
     the carrier's own signals (noisy GPS and odometry over the observation, its traffic-free plan
     over the future, :mod:`generators.ego_plan`), whose plan accelerates towards the carrier's
     desired speed at ``ego_plan_accel_mps2`` (m/s^2) as on a free road.
+
+    Per-scene rigs: ``mount_height_range_m``, ``pitch_range_deg``, ``roll_range_deg`` and
+    ``focal_range_px`` (each ``[min, max]``, or empty for the fixed value above) give every scene
+    its own mount height, pitch, roll and focal length ``fx``, drawn uniformly
+    (:func:`draw_rig`; ``fy`` keeps the ratio ``fy / fx`` of the config). A range must keep the
+    camera above the ground and let the image's bottom row see the ground (not the sky).
     """
 
     mode: str = "static"
@@ -76,6 +83,10 @@ class CameraConfig:
     carrier: str = ""
     ego_inputs: bool = False
     ego_plan_accel_mps2: float = 1.5
+    mount_height_range_m: tuple[float, ...] = ()
+    pitch_range_deg: tuple[float, ...] = ()
+    roll_range_deg: tuple[float, ...] = ()
+    focal_range_px: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         w = "camera"
@@ -110,9 +121,40 @@ class CameraConfig:
         require(not self.ego_inputs or self.mode == "ego", f"{w}.ego_inputs",
                 "false unless camera.mode = 'ego' (a static camera never moves: there is no ego to sense)",
                 self.ego_inputs)
+        self._check_rig_ranges()
         a = self.ego_plan_accel_mps2
         require(isinstance(a, (int, float)) and not isinstance(a, bool) and np.isfinite(a) and 0 < a <= 10,
                 f"{w}.ego_plan_accel_mps2", "an acceleration in (0, 10] m/s^2", a)
+
+    def _check_rig_ranges(self) -> None:
+        w = "camera"
+        bounds = {"mount_height_range_m": (0.0, 100.0, "heights above the ground in (0, 100] m"),
+                  "pitch_range_deg": (-89.0, 89.0, "pitches in [-89, 89] degrees"),
+                  "roll_range_deg": (-45.0, 45.0, "rolls in [-45, 45] degrees"),
+                  "focal_range_px": (1.0, 1e5, "focal lengths in [1, 100000] px")}
+        for name, (lo, hi, what) in bounds.items():
+            r = tuple(getattr(self, name))
+            if not r:
+                continue
+            ok = (len(r) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r)
+                  and all(np.isfinite(r)) and r[0] <= r[1])
+            require(ok, f"{w}.{name}", f"[min, max] with min <= max ({what})", list(r))
+            if name == "mount_height_range_m":
+                require(r[0] > 0, f"{w}.{name}", "heights > 0 m (a camera under or on the ground sees nothing)", list(r))
+            require(lo <= r[0] and r[1] <= hi, f"{w}.{name}", what, list(r))
+        require(not self.rig_drawn or self.placement != "fixed", f"{w}.placement",
+                "no per-scene rig ranges with 'fixed' (one camera sees every scene)", self.placement)
+        pitch = self.pitch_range_deg[0] if self.pitch_range_deg else self.pitch_deg
+        f_hi = self.focal_range_px[1] * self.fy / self.fx if self.focal_range_px else self.fy
+        down = pitch + np.degrees(np.arctan2(self.height - self.cy, f_hi))
+        require(down > 0.5, "camera.pitch_range_deg" if self.pitch_range_deg else "camera.pitch_deg",
+                f"a pitch whose image's bottom row looks down at the ground (at pitch {pitch:g} deg the bottom row "
+                f"looks {-down:.1f} deg above the horizon: the camera sees only sky)", pitch)
+
+    @property
+    def rig_drawn(self) -> bool:
+        """Whether every scene draws its own rig (any range set)."""
+        return bool(self.mount_height_range_m or self.pitch_range_deg or self.roll_range_deg or self.focal_range_px)
 
     @property
     def separated(self) -> bool:
@@ -122,6 +164,30 @@ class CameraConfig:
     @property
     def K(self) -> np.ndarray:
         return intrinsics(self.fx, self.fy, self.cx, self.cy)
+
+
+def draw_rig(cfg: CameraConfig, rng: np.random.Generator) -> tuple[float, float, float, float, float]:
+    """One scene's rig ``(mount_height_m, pitch_deg, roll_deg, fx, fy)`` from ``cfg``'s ranges (a
+    fixed value where a range is empty; the draws in this order, one uniform each, so that a task's
+    rigs do not depend on which ranges another key sets)."""
+    u = rng.random(4)
+
+    def pick(r: tuple[float, ...], fixed: float, v: float) -> float:
+        return float(r[0] + v * (r[1] - r[0])) if r else float(fixed)
+
+    fx = pick(cfg.focal_range_px, cfg.fx, u[3])
+    return (pick(cfg.mount_height_range_m, cfg.mount_height_m, u[0]), pick(cfg.pitch_range_deg, cfg.pitch_deg, u[1]),
+            pick(cfg.roll_range_deg, cfg.roll_deg, u[2]), fx, float(fx * cfg.fy / cfg.fx))
+
+
+def with_rig(cfg: CameraConfig, rig: tuple[float, float, float, float, float] | None) -> CameraConfig:
+    """``cfg`` with one scene's drawn rig (:func:`draw_rig`) in place of its fixed mount and focal
+    lengths; ``cfg`` itself where ``rig`` is None."""
+    if rig is None:
+        return cfg
+    h, pitch, roll, fx, fy = rig
+    return dataclasses.replace(cfg, mount_height_m=h, pitch_deg=pitch, roll_deg=roll, fx=fx, fy=fy,
+                               mount_height_range_m=(), pitch_range_deg=(), roll_range_deg=(), focal_range_px=())
 
 
 def junction_pole(junctions: np.ndarray, cfg: CameraConfig, rng: np.random.Generator) -> np.ndarray:

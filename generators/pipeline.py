@@ -44,6 +44,7 @@ from oostraj_bench.generators.output_lock import exclusive_output
 from oostraj_bench.generators.workers import sweep_scene_temporaries
 from oostraj_bench.infra.processes import Terminated, received_signals, sigterm_unwinds
 
+from oostraj_bench.generators.maps import draw_maps
 from oostraj_bench.generators.scene_draws import grid_centre, draw_scenes
 from oostraj_bench.generators.backends import BACKENDS, run_local, run_ray
 from oostraj_bench.generators.stored_config import normalized_config
@@ -167,8 +168,12 @@ def draw_task(cfg: GenerationConfig, test_seed: int | None = None) -> tuple[Gene
     held-out seed that redraws the test scenes), as :func:`generate` runs them."""
     scene_ids = [synthetic_scene_id(i) for i in range(cfg.task.n_scenes)]
     splits = split_scenes(scene_ids, cfg.task.split_fractions)
-    draws = draw_scenes(cfg, {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}, test_seed)
-    return dataclasses.replace(cfg, scenes=draws), splits
+    by_index = {k: [scene_ids.index(s) for s in v] for k, v in splits.items()}
+    maps, scene_map = ((), None)
+    if cfg.sumo is not None and cfg.sumo.maps:
+        maps, scene_map = draw_maps(cfg.sumo, cfg.task.seed, by_index, test_seed)
+    draws = draw_scenes(cfg, by_index, test_seed, maps, scene_map)
+    return dataclasses.replace(cfg, scenes=draws, maps=maps), splits
 
 
 def dataset_meta(cfg: GenerationConfig, full: dict[str, Any], splits: dict[str, list[str]],
@@ -180,9 +185,12 @@ def dataset_meta(cfg: GenerationConfig, full: dict[str, Any], splits: dict[str, 
     extra: dict[str, Any] = {"image_size": [cfg.camera.width, cfg.camera.height]}
     if cfg.buildings.enabled:
         extra["buildings"] = {sid: sm["buildings"] for sid, sm in summaries.items()}
-    separation = camera_separation(cfg)
+    separation = None if cfg.maps else camera_separation(cfg)
     if separation is not None:
         extra["camera_separation"] = separation
+    if cfg.maps:
+        on = {m.index: [synthetic_scene_id(d.index) for d in cfg.scenes if d.map_index == m.index] for m in cfg.maps}
+        extra["maps"] = {m.map_id: m.summary(on[m.index]) for m in cfg.maps}
     if held_out:
         extra["held_out_test"] = True
     return DatasetMeta(

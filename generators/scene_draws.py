@@ -26,12 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.infra.names import synthetic_scene_id
-from oostraj_bench.generators.camera_rig import grid_junctions, separated_pole, street_pole, street_segments
+from oostraj_bench.generators.camera_rig import draw_rig, grid_junctions, separated_pole, street_pole, street_segments
 
 #: Spawn-key tags of the per-scene random streams (an ``int`` each, for ``SeedSequence``).
 CAMERA_TAG = 1
 WORLD_TAG = 2
+RIG_TAG = 3
 HELD_OUT_TAG = 0x7E57
 #: The spawn-key tag of a fixed-camera task's one pole (``[task_seed, FIXED_POLE_TAG]``).
 FIXED_POLE_TAG = 0xF1C5
@@ -55,6 +57,16 @@ class WorldTransform:
         """Headings ``h`` (...,) radians in the new frame, wrapped to (-pi, pi]."""
         return np.pi - np.mod(np.pi - (np.asarray(h) + self.theta), 2.0 * np.pi)
 
+    def inverse_points(self, p: np.ndarray) -> np.ndarray:
+        """Points ``p`` (..., 2) or (..., 3) metres of the new frame back in the original one (the
+        height, if any, kept)."""
+        p = np.asarray(p, dtype=np.float64)
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        x, y = p[..., 0] - self.dx, p[..., 1] - self.dy
+        out = p.copy()
+        out[..., 0], out[..., 1] = c * x + s * y, -s * x + c * y
+        return out
+
     def pose(self, pole: np.ndarray) -> np.ndarray:
         """A pose ``(x, y, yaw)`` (3,) in the new frame."""
         x, y = self.xy(pole[0], pole[1])
@@ -68,6 +80,8 @@ class SceneDraw:
     ``pole``: the camera's pose ``(x, y, yaw)`` in the street grid's frame (metres, radians), or
     None where the scene draws its own (junction placement, ego cameras). ``world``: the
     transform of its world frame, or None. ``held_out``: its seeds come from a held-out test seed.
+    ``rig``: its camera's ``(mount_height_m, pitch_deg, roll_deg, fx, fy)`` where the task draws a
+    rig per scene (:func:`generators.camera_rig.draw_rig`), else None.
     """
 
     index: int
@@ -76,6 +90,9 @@ class SceneDraw:
     pole: tuple[float, float, float] | None = None
     world: WorldTransform | None = None
     held_out: bool = False
+    rig: tuple[float, float, float, float, float] | None = None
+    map_index: int = -1
+    network: dict | None = None
 
 
 def scene_seed(task_seed: int, index: int) -> int:
@@ -99,13 +116,16 @@ def draw_transform(rng: np.random.Generator, shift_m: float) -> WorldTransform:
     return WorldTransform(float(theta), float(dx), float(dy))
 
 
-def draw_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None) -> tuple[SceneDraw, ...]:
+def draw_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None,
+                maps: tuple = (), scene_map: dict[int, int] | None = None) -> tuple[SceneDraw, ...]:
     """The draws of scenes ``0 .. n_scenes - 1`` of the task config ``cfg`` (a
     :class:`generators.task_config.GenerationConfig`), split by scene index in ``splits``.
 
     ``test_seed``: a held-out seed that redraws the test scenes (simulator seeds, poles, world
-    transforms); train and val are as without it. Raises ConfigError (one line, naming the scene)
-    where a val/test pole cannot keep away from the training poles.
+    transforms); train and val are as without it. ``maps`` and ``scene_map``: the task's maps
+    and each scene's (:func:`generators.maps.draw_maps`): a scene's pole stands beside one of its
+    map's streets. Raises ConfigError (one line, naming the scene) where a val/test pole cannot
+    keep away from the training poles.
     """
     seed = cfg.task.seed
     split_of = {i: s for s, ids in splits.items() for i in ids}
@@ -125,9 +145,11 @@ def draw_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
         base = [test_seed, i, HELD_OUT_TAG] if held else [seed, i]
         sim = held_out_scene_seed(test_seed, i) if held else scene_seed(seed, i)
         pole = fixed
+        on = maps[scene_map[i]] if maps else None
         if continuous:
             rng = _stream(base, CAMERA_TAG)
-            draw = lambda: street_pole(streets, cam, rng)  # noqa: E731 - one stream per scene
+            where = streets if on is None else pole_streets(on.streets, cam, f"map {on.map_id}")
+            draw = lambda: street_pole(where, cam, rng)  # noqa: E731 - one stream per scene
             if split == "train" or not cam.separated:
                 pole = draw()
             else:
@@ -137,8 +159,21 @@ def draw_scenes(cfg, splits: dict[str, list[int]], test_seed: int | None = None)
                 training.append(pole)
             pole = tuple(float(v) for v in pole)
         world = draw_transform(_stream(base, WORLD_TAG), cfg.task.world_shift_m) if cfg.task.world_transform else None
-        draws[i] = SceneDraw(i, split, sim, pole, world, held)
+        rig = draw_rig(cam, _stream(base, RIG_TAG)) if cam.rig_drawn else None
+        draws[i] = SceneDraw(i, split, sim, pole, world, held, rig, -1 if on is None else on.index,
+                             None if on is None else on.overrides())
     return tuple(draws[i] for i in range(cfg.task.n_scenes))
+
+
+def pole_streets(streets: np.ndarray, cam, where: str) -> np.ndarray:
+    """The streets (S', 2, 2) of ``streets`` (S, 2, 2) long enough for a pole ``cam.lateral_m[1]``
+    from their centreline clear of both junctions; one line naming ``where`` if none is."""
+    length = np.hypot(*(streets[:, 1] - streets[:, 0]).T)
+    keep = streets[length > 2 * cam.lateral_m[1] + 1.0]
+    if not len(keep):
+        raise ConfigError(f"camera.lateral_m: {where} has no street longer than {2 * cam.lateral_m[1] + 1:g} m "
+                          "to stand a pole beside")
+    return keep
 
 
 def fixed_pole(cfg) -> tuple[float, float, float]:

@@ -16,9 +16,10 @@ from oostraj_bench.data.float_grid import on_grid, round_to
 from oostraj_bench.data.schema import table_from_columns
 
 
-from oostraj_bench.generators.annotate import (CameraView, agents_columns, building_occlusion, ego_signals, ego_view, project,
-                                 sensor_readings, static_view, tracks_columns, transformed)
-from oostraj_bench.generators.camera_rig import CameraConfig, grid_junctions, junction_pole
+from oostraj_bench.generators.annotate import (CameraView, agents_columns, building_occlusion, ego_signals, ego_view,
+                                              near_buildings, phone_carriers, project, sensor_readings, static_view,
+                                              stored_buildings, tracks_columns, transformed)
+from oostraj_bench.generators.camera_rig import CameraConfig, grid_junctions, junction_pole, with_rig
 from oostraj_bench.generators.recorded import RecordedTracks
 from oostraj_bench.generators.scene_draws import SceneDraw, scene_seed
 from oostraj_bench.generators.visibility import visibility
@@ -83,11 +84,16 @@ def camera_view(rec: RecordedTracks, grid: np.ndarray, cfg: GenerationConfig, sc
     seeded junction corner (``default_rng(seed)``), moved by the draw's world transform. Moving:
     on agent ``ego``, else the carrier :func:`carrier_index` picks; with ``camera.ego_inputs``
     its own signals join the ``cameras`` columns (:func:`ego_columns`)."""
-    cam = cfg.camera
+    cam = with_rig(cfg.camera, draw.rig if draw is not None else None)
     world = draw.world if draw is not None else None
     if cam.mode == "static":
         drawn = draw is not None and draw.pole is not None
-        pole = _drawn_pole(grid, cfg, draw) if drawn else junction_pole(grid, cam, np.random.default_rng(seed))
+        if drawn and draw.map_index >= 0:   # the map's network, as drawn on (the same netgenerate call)
+            pole = np.asarray(draw.pole, dtype=np.float64)
+        elif drawn:
+            pole = _drawn_pole(grid, cfg, draw)
+        else:
+            pole = junction_pole(grid, cam, np.random.default_rng(seed))
         return static_view(len(rec.row_agent), pole if world is None else world.pose(pole), cam, scene_id)
     view = ego_view(rec, carrier_index(rec, cam, scene_id, seed) if ego is None else ego, cam, scene_id)
     if not cam.ego_inputs:
@@ -107,21 +113,24 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
     camera are then in the transformed frame (boxes do not change).
     """
     grid = rec.junctions
-    if draw is not None and draw.world is not None:
-        rec = transformed(rec, draw.world)
+    world = draw.world if draw is not None else None
+    if world is not None:
+        rec = transformed(rec, world)
     view = camera_view(rec, grid, cfg, scene_id, seed, ego, draw)
     rows, cam = view.rows, cfg.camera
-    corners, box, depth = project(rec, rows, cam.K, view.R, view.t)
-    buildings, blocked = building_occlusion(rec.junctions, corners, box, view.centre, cfg.buildings, seed,
-                                            pole=cam.mode == "static")
+    corners, box, depth = project(rec, rows, view.K, view.R, view.t)
+    buildings, blocked = building_occlusion(grid if world is not None else rec.junctions, corners, box, view.centre,
+                                            cfg.buildings, seed, pole=cam.mode == "static", world=world)
     frame = rec.row_frame[rows]
     in_image, visible, occ = visibility(box, depth, frame, cam.width, cam.height, cfg.visibility, blocked)
     tt = frame.astype(np.float64) * cfg.step_s
     xy = np.stack([rec.x[rows], rec.y[rows]], axis=-1)
-    sensor, nearest = sensor_readings(rec.row_agent[rows], tt, xy, cfg.sensor, cfg.gps, cfg.odometry, seed, buildings)
+    carries = phone_carriers(rec.agent_type, cfg.gps.phone_share, seed)
+    sensor, nearest = sensor_readings(rec.row_agent[rows], tt, xy, cfg.sensor, cfg.gps, cfg.odometry, seed,
+                                      near_buildings(buildings, cfg.gps.multipath_near_m, world), carries)
     return {"agents": agents_columns(rec, rows, scene_id, view.carrier, keep_absent=cam.mode == "static"),
             "tracks": tracks_columns(rec, rows, scene_id, tt, sensor, nearest, box, in_image, visible, occ, blocked),
-            "cameras": view.cameras, "buildings": buildings}
+            "cameras": view.cameras, "buildings": stored_buildings(buildings, world)}
 
 
 def scene_draw(cfg: GenerationConfig, index: int) -> SceneDraw:
@@ -137,8 +146,9 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
     draw = scene_draw(cfg, index)
     seed = draw.sim_seed
     scene_id = synthetic_scene_id(index)
+    scene_cfg = dataclasses.replace(cfg.scene, **draw.network) if draw.network else cfg.scene
     try:
-        rec = cfg.source.record(cfg.scene, seed, scene_id)
+        rec = cfg.source.record(scene_cfg, seed, scene_id)
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
     grid = cfg.task.float_grid

@@ -86,6 +86,18 @@ class SumoGridConfig:
             may spend stopped (speed < 0.5 m/s, queued or yielding); a scene whose carrier stops
             longer is simulated again with the carrier on another seeded route, at most
             :data:`MAX_CARRIER_ROUTES` routes, then refused (1: any route is kept).
+        grid_y_number, grid_y_length: junctions and metres between them along y (0: as along
+            x, ``grid_number`` and ``grid_length``: a square grid).
+        irregular: an irregular network instead of a grid (``netgenerate --rand``): about
+            ``grid_number x grid_y_number`` junctions, streets ``0.7..1.4 x grid_length`` long,
+            meeting at 45 degrees at least.
+        net_seed: the network's seed (-1: the scene's seed; a map's scenes share one).
+        maps: the number of road networks the task's scenes are drawn on (0: every scene on the
+            one network above). Each map draws its junctions per side from ``map_grid_number``
+            and its spacing per axis from ``map_grid_length`` (``[min, max]`` each), is irregular
+            with probability ``map_irregular``, and belongs to one split: ``map_split`` gives the
+            fractions of the maps for train, val and test, so that no val or test scene is on a
+            network a training scene uses (:mod:`generators.maps`).
 
     Every check raises a one-line ConfigError naming ``sumo.<key>`` (:func:`require`).
     """
@@ -101,6 +113,15 @@ class SumoGridConfig:
     carrier_s: float = 0.0
     traffic_lights: bool = True
     carrier_max_stopped: float = 1.0
+    grid_y_number: int = 0
+    grid_y_length: float = 0.0
+    irregular: bool = False
+    net_seed: int = -1
+    maps: int = 0
+    map_grid_number: tuple[int, ...] = ()
+    map_grid_length: tuple[float, ...] = ()
+    map_irregular: float = 0.0
+    map_split: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         w = "sumo"
@@ -135,6 +156,60 @@ class SumoGridConfig:
                 "a fraction in (0, 1] (1: any carrier route is kept)", self.carrier_max_stopped)
         require(self.carrier_max_stopped == 1.0 or self.carrier_s > 0, f"{w}.carrier_max_stopped",
                 "1 unless sumo.carrier_s > 0 (there is no dedicated carrier to redraw)", self.carrier_max_stopped)
+        require(is_int(self.grid_y_number) and (self.grid_y_number == 0 or 2 <= self.grid_y_number <= 30),
+                f"{w}.grid_y_number", "0 (as grid_number) or an integer in [2, 30]", self.grid_y_number)
+        require(self.grid_y_length == 0 or _in(self.grid_y_length, 30.0, 10000.0), f"{w}.grid_y_length",
+                "0 (as grid_length) or a number in [30, 10000] metres", self.grid_y_length)
+        require(isinstance(self.irregular, (bool, np.bool_)), f"{w}.irregular", "true or false", self.irregular)
+        require(is_int(self.net_seed) and -1 <= self.net_seed < 2**31 - 1, f"{w}.net_seed",
+                "-1 (the scene's seed) or an integer in [0, 2**31 - 1)", self.net_seed)
+        self._check_maps()
+
+    def _check_maps(self) -> None:
+        w = "sumo"
+        require(is_int(self.maps) and 0 <= self.maps <= 1000, f"{w}.maps", "an integer in [0, 1000] (0: one network)",
+                self.maps)
+        if self.maps == 0:
+            require(not (self.map_grid_number or self.map_grid_length or self.map_split or self.map_irregular),
+                    f"{w}.maps", "an integer >= 3 where map_grid_number, map_grid_length, map_irregular or map_split "
+                    "is set", self.maps)
+            return
+        require(self.maps >= 3, f"{w}.maps", "0 or an integer >= 3 (a map for each split at least)", self.maps)
+        n = tuple(self.map_grid_number)
+        require(len(n) == 2 and all(is_int(v) for v in n) and 2 <= n[0] <= n[1] <= 30, f"{w}.map_grid_number",
+                "[min, max] junctions per side with 2 <= min <= max <= 30", list(n))
+        ln = tuple(self.map_grid_length)
+        require(len(ln) == 2 and all(_in(v, 30.0, 10000.0) for v in ln) and ln[0] <= ln[1], f"{w}.map_grid_length",
+                "[min, max] metres between junctions with 30 <= min <= max <= 10000", list(ln))
+        require(_in(self.map_irregular, 0.0, 1.0), f"{w}.map_irregular", "a share in [0, 1]", self.map_irregular)
+        f = tuple(self.map_split)
+        require(len(f) == 3 and all(_in(v, 0.0, 1.0, lo_open=True) for v in f), f"{w}.map_split",
+                "three fractions > 0 of the maps (train, val, test)", list(f))
+
+    @property
+    def nx(self) -> int:
+        """Junctions along x."""
+        return int(self.grid_number)
+
+    @property
+    def ny(self) -> int:
+        """Junctions along y (``grid_y_number``, else ``grid_number``)."""
+        return int(self.grid_y_number or self.grid_number)
+
+    @property
+    def lx(self) -> float:
+        """Metres between junctions along x."""
+        return float(self.grid_length)
+
+    @property
+    def ly(self) -> float:
+        """Metres between junctions along y (``grid_y_length``, else ``grid_length``)."""
+        return float(self.grid_y_length or self.grid_length)
+
+    @property
+    def square(self) -> bool:
+        """Whether the network is the square grid of identity v2 (the netgenerate call of the v2 tasks)."""
+        return not self.irregular and self.nx == self.ny and self.lx == self.ly
 
     @property
     def n_frames(self) -> int:

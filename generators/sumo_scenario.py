@@ -88,6 +88,60 @@ def _run_tool(tool: str, args: list[str], seed: int, cwd: Path, home: Path) -> N
         raise GenerationError(f"{tool} failed (seed {seed}): {msg}")
 
 
+def network_args(cfg: SumoGridConfig) -> list[str]:
+    """netgenerate's network arguments for ``cfg``: the square grid (identity v2's call), a
+    rectangular one (junctions and spacing per axis), or an irregular network (``--rand``)."""
+    if cfg.irregular:
+        return ["--rand", "--rand.iterations", str(2 * cfg.nx * cfg.ny), "--rand.bidi-probability", "1",
+                "--rand.min-distance", f"{0.7 * cfg.lx:g}", "--rand.max-distance", f"{1.4 * cfg.lx:g}",
+                "--rand.min-angle", "45"]
+    if cfg.square:
+        return ["--grid", "--grid.number", str(cfg.grid_number), "--grid.length", f"{cfg.grid_length:g}",
+                "--grid.attach-length", f"{cfg.grid_length / 2:g}"]
+    return ["--grid", "--grid.x-number", str(cfg.nx), "--grid.y-number", str(cfg.ny),
+            "--grid.x-length", f"{cfg.lx:g}", "--grid.y-length", f"{cfg.ly:g}",
+            "--grid.attach-length", f"{min(cfg.lx, cfg.ly) / 2:g}"]
+
+
+def build_network(cfg: SumoGridConfig, seed: int, workdir: Path) -> Path:
+    """Only the network of :func:`build_scenario` (the same call), into ``workdir``: for drawing
+    a map's camera poles before its scenes run."""
+    check_seed(seed)
+    workdir = Path(workdir).resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    home = sumo_home()
+    net = workdir / "grid.net.xml"
+    tls = ["--tls.guess", "--tls.guess.threshold", "40"] if cfg.traffic_lights else []
+    net_seed = str(int(seed)) if cfg.net_seed < 0 else str(int(cfg.net_seed))
+    _run_tool("netgenerate", [str(home / "bin" / "netgenerate"), *network_args(cfg), "--default.lanenumber",
+                              str(cfg.lanes), "--sidewalks.guess", "--crossings.guess", *tls, "--seed", net_seed,
+                              "--no-warnings", "--output-file", str(net)], seed, workdir, home)
+    return net
+
+
+def network_streets(net: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A network's junctions (J, 2) and streets (S, 2, 2) metres: the junctions with at least two
+    neighbours (no dead end of an attached outer street), sorted by x then y, and every street
+    between two of them (both ends, once per pair of junctions)."""
+    try:
+        root = ET.parse(str(net)).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise GenerationError(f"network_streets: cannot read {net}: {exc}") from None
+    pos = {j.get("id"): (float(j.get("x")), float(j.get("y"))) for j in root.iter("junction")
+           if j.get("type") != "internal" and not j.get("id", "").startswith(":")}
+    pairs = {tuple(sorted((e.get("from"), e.get("to")))) for e in root.iter("edge")
+             if e.get("function") is None and e.get("from") in pos and e.get("to") in pos and e.get("from") != e.get("to")}
+    degree: dict[str, int] = {}
+    for a, b in pairs:
+        degree[a] = degree.get(a, 0) + 1
+        degree[b] = degree.get(b, 0) + 1
+    inner = {k for k, d in degree.items() if d >= 2}
+    junctions = np.asarray(sorted(pos[k] for k in inner), dtype=np.float64).reshape(-1, 2)
+    streets = np.asarray(sorted([pos[a], pos[b]] for a, b in pairs if a in inner and b in inner),
+                         dtype=np.float64).reshape(-1, 2, 2)
+    return junctions, streets
+
+
 def build_scenario(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFiles:
     """Generate the network and random demand of one scene into ``workdir``.
 
@@ -112,38 +166,10 @@ def build_scenario(cfg: SumoGridConfig, seed: int, workdir: Path) -> ScenarioFil
         GenerationError: a tool failed (the message names the tool, the seed and the tool's
             last stderr line).
     """
-    check_seed(seed)
-    workdir = Path(workdir).resolve()
-    workdir.mkdir(parents=True, exist_ok=True)
+    net = build_network(cfg, seed, workdir)
+    workdir = net.parent
     home = sumo_home()
-    netgenerate = home / "bin" / "netgenerate"
     random_trips = home / "tools" / "randomTrips.py"
-    net = workdir / "grid.net.xml"
-    seed_s = str(int(seed))
-    # 4 arms x 1 lane x 13.89 m/s = 55.6 m/s of incoming lane speed; the default threshold
-    # (69.4 m/s) would leave single-lane grids without traffic lights.
-    tls = ["--tls.guess", "--tls.guess.threshold", "40"] if cfg.traffic_lights else []
-
-    _run_tool(
-        "netgenerate",
-        [
-            str(netgenerate),
-            "--grid",
-            "--grid.number", str(cfg.grid_number),
-            "--grid.length", f"{cfg.grid_length:g}",
-            "--grid.attach-length", f"{cfg.grid_length / 2:g}",
-            "--default.lanenumber", str(cfg.lanes),
-            "--sidewalks.guess",
-            "--crossings.guess",
-            *tls,
-            "--seed", seed_s,
-            "--no-warnings",
-            "--output-file", str(net),
-        ],
-        seed,
-        workdir,
-        home,
-    )
 
     routes: list[Path] = []
     for kind in ("pedestrians", "vehicles"):
@@ -183,7 +209,7 @@ def _random_trips(
     begin = 0.0
     end = cfg.warmup_s + cfg.duration_s
     if fill:
-        lifetime = _LIFETIME_PER_M[kind] * cfg.grid_number * cfg.grid_length
+        lifetime = _LIFETIME_PER_M[kind] * (cfg.nx * cfg.lx + cfg.ny * cfg.ly) / 2
         n_fill = (lifetime - cfg.warmup_s) / period
         if cfg.warmup_s <= 0.0 or n_fill < 1.0:
             return None
@@ -208,13 +234,13 @@ def _random_trips(
         args += [
             "--pedestrians",
             "--random-arrivalpos",
-            "--min-distance", f"{cfg.grid_length / 2:g}",
+            "--min-distance", f"{min(cfg.lx, cfg.ly) / 2:g}",
             "--output-trip-file", str(routes),
         ]
     else:
         routes = workdir / f"{stem}.rou.xml"
         args += [
-            "--min-distance", f"{cfg.grid_length:g}",
+            "--min-distance", f"{min(cfg.lx, cfg.ly):g}",
             "--output-trip-file", str(workdir / f"{stem}.trips.xml"),
             "--route-file", str(routes),
         ]

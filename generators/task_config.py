@@ -85,6 +85,9 @@ class GenerationConfig:
     scenes: tuple[SceneDraw, ...] = ()
     #: The task's window spec (the ego plans cover its ``t_pred`` frames).
     windows: WindowSpec = WindowSpec()
+    #: The task's maps (:func:`generators.maps.draw_maps`), drawn by :func:`generate` where
+    #: ``[sumo] maps`` > 0; empty otherwise.
+    maps: tuple = ()
 
     @property
     def source(self) -> SceneSource:
@@ -147,15 +150,15 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
                 "'fixed' only for a static camera on the SUMO grid", camera.placement)
         require(not task.world_transform, "task.world_transform", "false with camera.placement = 'fixed' (every "
                 "scene is seen by the same pole, in one world frame)", task.world_transform)
+    scene = source.parse(config.get(source.table, {}))
+    _check_maps(scene, camera, buildings)
     if task.world_transform:
-        require(not buildings.enabled, "task.world_transform", "false with buildings (their lots are laid "
-                "out in the grid's axes)", task.world_transform)
         require(camera.mode != "static" or camera.placement == "continuous", "task.world_transform",
                 "false unless camera.placement = 'continuous' for a static camera (junction poles are few "
                 "enough to guess in any frame)", task.world_transform)
     return GenerationConfig(
         task=task,
-        scene=source.parse(config.get(source.table, {})),
+        scene=scene,
         camera=camera,
         visibility=from_dict(VisibilityConfig, config.get("visibility", {}), "visibility"),
         gps=from_dict(GpsNoiseConfig, noise.get("gps", {}), "noise.gps"),
@@ -166,11 +169,40 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     )
 
 
+#: The ``[noise.gps]`` keys added after identity v2 (the shared error, the phone share): stored in
+#: ``dataset.json`` only where a config sets them away from their defaults, so that a dataset made
+#: before keeps its stored config, and so its identity.
+GPS_LATER_KEYS = ("shared_sigma_m", "shared_length_m", "shared_tau_s", "phone_share")
+
+
+def _gps_stored(gps: GpsNoiseConfig) -> dict[str, Any]:
+    d = to_dict(gps)
+    default = to_dict(GpsNoiseConfig())
+    return {k: v for k, v in d.items() if k not in GPS_LATER_KEYS or v != default[k]}
+
+
+def _check_maps(scene: Any, camera: CameraConfig, buildings: BuildingsConfig) -> None:
+    """The rules between ``[sumo]``'s networks and the camera and buildings (one line each)."""
+    maps = getattr(scene, "maps", 0)
+    irregular = getattr(scene, "irregular", False) or getattr(scene, "map_irregular", 0.0) > 0
+    require(not (buildings.enabled and irregular), "buildings.enabled",
+            "false with an irregular network (sumo.irregular, sumo.map_irregular: lots are laid on a grid's blocks)",
+            buildings.enabled)
+    if not maps:
+        return
+    require(camera.placement != "fixed", "camera.placement", "not 'fixed' with sumo.maps > 0 (one pole cannot "
+            "stand on every map)", camera.placement)
+    require(camera.mode == "ego" or camera.placement == "continuous", "camera.placement",
+            "'continuous' with sumo.maps > 0 (a pole beside one of its map's streets)", camera.placement)
+    require(not camera.separated, "camera.min_separation_m", "0 with sumo.maps > 0 (val/test cameras stand on maps "
+            "that no training scene uses)", camera.min_separation_m)
+
+
 def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
     """The sensor-noise part of the config, as stored in ``dataset.json``: the agents' sensor and,
     with ego inputs, the odometry model of the camera vehicle too (its GPS is the agents')."""
     out: dict[str, Any] = {"sensor": cfg.sensor}
-    out[cfg.sensor] = to_dict(cfg.gps if cfg.sensor == "gps" else cfg.odometry)
+    out[cfg.sensor] = _gps_stored(cfg.gps) if cfg.sensor == "gps" else to_dict(cfg.odometry)
     if cfg.camera.ego_inputs:
-        out["gps"], out["odometry"] = to_dict(cfg.gps), to_dict(cfg.odometry)
+        out["gps"], out["odometry"] = _gps_stored(cfg.gps), to_dict(cfg.odometry)
     return out

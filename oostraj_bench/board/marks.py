@@ -23,6 +23,9 @@ MARK_N_BOOT, MARK_SEED, MARK_LEVEL = 1000, 0, 0.95
 
 #: The marks of a row, after its model name.
 BELOW_FLOOR, TIED = "▼", "≈"
+#: A submission whose fit read the training windows' true cameras; one a fit of which the
+#: wall-clock safety stopped; one whose seeds were fitted by different commits.
+TRAINING_CAMERAS, CAPPED, MIXED_COMMITS = "◎", "⏱", "⚑"
 
 
 def paired_difference(a: Row, b: Row) -> Estimate | None:
@@ -54,8 +57,11 @@ def row_marks(rows: list[Row]) -> Marks:
     floor row of lower mean SUM): the 95% paired scene-bootstrap interval of mean SUM (row) - mean
     SUM (floor) is not entirely below 0; and :data:`TIED` where its difference from the nearest
     submission row above it is within that noise (the interval contains 0). Rows without
-    per-scene sums (records older than them) are not marked. A submission whose per-window
-    protocol was not checked gets a footnote symbol (:data:`PROTOCOL_SYMBOLS`) naming the reason.
+    per-scene sums (records older than them) are not marked. A submission whose fit read the
+    training cameras, one a fit of which the wall-clock safety stopped, and one whose seeds come
+    from different commits are marked :data:`TRAINING_CAMERAS`, :data:`CAPPED` and
+    :data:`MIXED_COMMITS`. A submission whose per-window protocol was not checked gets a footnote
+    symbol (:data:`PROTOCOL_SYMBOLS`) naming the reason.
     """
     symbols: list[list[str]] = [[] for _ in rows]
     tips: list[list[str]] = [[] for _ in rows]
@@ -65,6 +71,7 @@ def row_marks(rows: list[Row]) -> Marks:
     reasons: dict[str, str] = {}
     above: Row | None = None
     used_floor = used_tie = False
+    used_flags: set[str] = set()
     for i, row in enumerate(rows):
         if not row.submission:
             continue
@@ -80,6 +87,13 @@ def row_marks(rows: list[Row]) -> Marks:
                 symbols[i].append(TIED)
                 tips[i].append(f"SUM minus {above.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
                 used_tie = True
+        for flag, sym, tip in ((row.reads_training_cameras, TRAINING_CAMERAS, "fit read the training cameras"),
+                               (row.capped, CAPPED, "a fit stopped by the wall-clock safety"),
+                               (len(row.commits) > 1, MIXED_COMMITS, f"seeds from {len(row.commits)} commits")):
+            if flag:
+                symbols[i].append(sym)
+                tips[i].append(tip)
+                used_flags.add(sym)
         reason = row.protocol_reason()
         if reason is not None:
             if reason not in reasons and len(reasons) < len(PROTOCOL_SYMBOLS):
@@ -95,6 +109,13 @@ def row_marks(rows: list[Row]) -> Marks:
     if used_tie:
         notes.append(f"{TIED} within the noise of the submission above it: the {pct} paired scene-bootstrap "
                      "interval of the SUM difference contains 0.")
+    for sym, note in ((TRAINING_CAMERAS, "its fit read the training windows' true cameras (the rig), as the "
+                       "reference is told the test ones: a model that may not is not given them"),
+                      (CAPPED, "a fit was stopped by the wall-clock safety, not by its epochs or early stopping: "
+                       "under-trained"),
+                      (MIXED_COMMITS, "its seeds were fitted by different commits: the mean is over different code")):
+        if sym in used_flags:
+            notes.append(f"{sym} {note}.")
     for reason, sym in reasons.items():
         notes.append(f"{sym} per-window protocol not checked: {reason}.")
     return Marks(symbols, tips, notes)

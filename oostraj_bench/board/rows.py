@@ -62,6 +62,11 @@ FLOOR_MODELS = {"baselines.constant:MeanBox": "MeanBox", "baselines.constant:Con
                 "baselines.constant:NearestContext": "NearestContext"}
 
 
+#: Models whose ``fit`` reads the training windows' true cameras, for records written before the
+#: harness noted it (``extra.training_cameras``; :data:`oostraj_bench.evaluation.fitting.READS_TRAINING_CAMERAS`).
+TRAINING_CAMERA_MODELS = frozenset({"baselines.rig_pose:RigPose"})
+
+
 #: Footnote symbols of the reasons a row's per-window protocol was not checked, in order of use.
 PROTOCOL_SYMBOLS = ("†", "‡", "§")
 #: The reason given for records written before the harness checked the per-window protocol.
@@ -134,6 +139,24 @@ class Row:
         if any(c != counts[0] for c in counts):
             return None
         return {k: (float(np.mean([s[k] for s in sums])), counts[0][k]) for k in counts[0]}
+
+    @property
+    def reads_training_cameras(self) -> bool:
+        """Whether the model's fit read the training windows' true cameras (marked on the board)."""
+        return (self.model in TRAINING_CAMERA_MODELS
+                or any(r.extra.get("training_cameras") for r in self.records))
+
+    @property
+    def capped(self) -> bool:
+        """Whether a fit of the row was stopped by the wall-clock safety, not by its epochs or early
+        stopping (``extra.training.capped``): under-trained, and marked."""
+        return any(isinstance(r.extra.get("training"), dict) and r.extra["training"].get("capped")
+                   for r in self.records)
+
+    @property
+    def commits(self) -> list[str]:
+        """The commits the row's records were fitted by (several: its seeds are not one model's code)."""
+        return sorted({r.git_commit for r in self.records})
 
     def protocol_reason(self) -> str | None:
         """Why the per-window protocol was not checked for this submission row (the first record

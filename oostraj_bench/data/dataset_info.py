@@ -72,6 +72,39 @@ def camera_separation(ds: Dataset) -> dict[str, Any] | None:
             "training_scene": train[sep.other], "frame": "stored world frame"}
 
 
+def map_split(ds: Dataset) -> dict[str, Any] | None:
+    """The road networks of each split (``extra.maps`` of a task drawn on several maps): per split
+    the number of maps, grids and irregular networks, and their scenes; ``shared``: the maps whose
+    scenes are in more than one split (none by construction). None for a dataset on one network."""
+    maps = (ds.meta.extra or {}).get("maps")
+    if not maps:
+        return None
+    split_of = {sid: split for split, ids in ds.meta.splits.items() for sid in ids}
+    out: dict[str, Any] = {}
+    for split in ("train", "val", "test"):
+        mine = {k: m for k, m in maps.items() if m["split"] == split}
+        out[split] = {"maps": len(mine), "irregular": sum(m["kind"] == "irregular" for m in mine.values()),
+                      "scenes": sum(len(m["scenes"]) for m in mine.values())}
+    out["shared"] = sorted(k for k, m in maps.items() if len({split_of.get(s) for s in m["scenes"]}) > 1
+                           or any(split_of.get(s) != m["split"] for s in m["scenes"]))
+    return out
+
+
+def receivers(ds: Dataset) -> dict[str, int]:
+    """How many agents of each type report a sensor track (a receiver), and how many there are."""
+    tr = ds.tracks
+    has = np.isfinite(_col(tr, "sensor_x"))
+    ids = np.char.add(_col(tr, "scene_id").astype(str), np.char.add("/", _col(tr, "agent_id").astype(str)))
+    with_sensor = set(ids[has].tolist())
+    a_ids = np.char.add(_col(ds.agents, "scene_id").astype(str), np.char.add("/", _col(ds.agents, "agent_id").astype(str)))
+    types = _col(ds.agents, "type").astype(str)
+    out: dict[str, int] = {}
+    for k in sorted(set(types.tolist())):
+        sel = a_ids[types == k]
+        out[k] = int(sum(i in with_sensor for i in sel.tolist()))
+    return out
+
+
 def dataset_info(ds: Dataset) -> dict[str, Any]:
     """The statistics of ``ds`` as a JSON-ready dict."""
     tr = ds.tracks
@@ -104,7 +137,9 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
         "sensor_error_rms_m": float(np.sqrt(np.mean(err[known] ** 2))) if known.any() else None,
         "sensor_error_p95_m": float(np.percentile(err[known], 95)) if known.any() else None,
         "windows": windows,
-        "camera_separation": camera_separation(ds),
+        "camera_separation": None if (ds.meta.extra or {}).get("maps") else camera_separation(ds),
+        "maps": map_split(ds),
+        "receivers": receivers(ds),
         "held_out_test": bool((ds.meta.extra or {}).get("held_out_test", False)),
         "speed_m_s": {k: {"p10": float(np.percentile(v, 10)), "median": float(np.median(v)),
                           "p90": float(np.percentile(v, 90))} for k, v in speeds.items() if v.size},
@@ -134,6 +169,16 @@ def format_info(info: dict[str, Any]) -> str:
         some = w.get("scenes_with_windows", w["scenes"])
         scenes = plural(w["scenes"], "scene") + (f" ({some} with windows)" if some != w["scenes"] else "")
         lines.append(f"{split:<12} {scenes}, {plural(w['windows'], 'window')} ({reasons})")
+    maps = info.get("maps")
+    if maps:
+        parts = [f"{split} {plural(m['maps'], 'map')} ({m['irregular']} irregular, {plural(m['scenes'], 'scene')})"
+                 for split, m in maps.items() if split != "shared"]
+        shared = ", ".join(maps["shared"]) or "no map shared between splits"
+        lines.append(f"maps         {'; '.join(parts)}; {shared}")
+    rec = info.get("receivers")
+    if rec and any(rec[k] < info["agents"].get(k, 0) for k in rec):
+        lines.append("receivers    " + ", ".join(f"{rec[k]} of {plural(n, k)}" for k, n in info["agents"].items()
+                                               if k in rec) + " carry one (the others have no sensor track)")
     if info.get("held_out_test"):
         lines.append("held-out     the test scenes were drawn with a held-out test seed (the maintainer's; not stored here)")
     sep = info.get("camera_separation")

@@ -47,6 +47,7 @@ class DenseScene:
     camera_P: np.ndarray | None = None       # (F, 3, 4) float32 projection matrices (NaN where unknown)
     camera_centre: np.ndarray | None = None  # (F, 3) m, the camera's centre (NaN where unknown)
     ego: SceneEgo | None = None
+    camera_K: np.ndarray | None = None       # (F, 3, 3) float32 intrinsics (NaN where unknown)
 
     @property
     def n_frames(self) -> int:
@@ -150,11 +151,17 @@ def _pose(cams: pa.Table) -> tuple[np.ndarray, np.ndarray]:
     return R, t
 
 
-def _projections(cams: pa.Table, frame0: int, n_frames: int) -> np.ndarray:
-    """(F, 3, 4) float32 projection matrices of a scene's frames from its camera rows."""
+def _intrinsics(cams: pa.Table) -> np.ndarray:
+    """(C, 3, 3) float64 intrinsics of the camera rows."""
     fx, fy, cx, cy = (_col(cams, c, np.float64) for c in ("fx", "fy", "cx", "cy"))
     K = np.zeros((cams.num_rows, 3, 3))
     K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = fx, fy, cx, cy, 1.0
+    return K
+
+
+def _projections(cams: pa.Table, frame0: int, n_frames: int) -> np.ndarray:
+    """(F, 3, 4) float32 projection matrices of a scene's frames from its camera rows."""
+    K = _intrinsics(cams)
     R, t = _pose(cams)
     P = (K @ np.concatenate([R, t[:, :, None]], axis=2)).astype(np.float32)
     return _per_frame(cams, P, frame0, n_frames, np.nan)
@@ -189,6 +196,7 @@ def with_cameras(sc: DenseScene, cams: pa.Table | None) -> DenseScene:
         return sc
     F = sc.n_frames
     sc.camera_P = _projections(cams, sc.frame0, F)
+    sc.camera_K = _per_frame(cams, _intrinsics(cams).astype(np.float32), sc.frame0, F, np.nan)
     sc.camera_centre = _centres(cams, sc.frame0, F)
     sc.ego = _ego(cams, sc.scene_id, sc.frame0, F)
     return sc

@@ -54,6 +54,8 @@ def eligibility(sc: DenseScene, spec: WindowSpec, width: int, height: int, start
             plane &= (sc.box[..., 2] <= spec.max_box_scale * width) & (sc.box[..., 3] <= spec.max_box_scale * height)
     ctx_ok = window_all(sc.exists & sc.visible & np.isfinite(sc.sensor).all(-1), starts, T)
     eligible = window_all(sc.exists & plane, starts, L)
+    # A target reports a sensor track over its observation (an agent without a receiver never is one).
+    eligible &= window_all(np.isfinite(sc.sensor).all(-1), starts, T)
     if spec.protocol == "masked":
         eligible &= ctx_ok
     else:

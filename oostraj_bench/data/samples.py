@@ -37,7 +37,9 @@ class WindowSpec:
     ground, metres) from the camera at the last observed frame (needs the camera).
     ``max_box_scale`` > 0: a target's box is at most that many image widths wide and image heights
     high on every frame of the window (an agent beside the camera, its box thousands of pixels
-    wide and mostly outside the image, is not a target).
+    wide and mostly outside the image, is not a target). ``intrinsics``: give models the camera's
+    intrinsics at the last observed frame (``Inputs.camera_K``: a calibrated camera whose pose is
+    unknown; needs the camera).
     """
 
     t_obs: int = 100
@@ -53,6 +55,7 @@ class WindowSpec:
     calib_stride: int = 5
     max_target_range_m: float = 0.0
     max_box_scale: float = 0.0
+    intrinsics: bool = False
 
     def __post_init__(self) -> None:
         require(self.t_obs >= 2, "windows.t_obs", "an integer >= 2", self.t_obs)
@@ -75,6 +78,7 @@ class WindowSpec:
         b = self.max_box_scale
         require(isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) and b >= 0,
                 "windows.max_box_scale", "a scale >= 0 (0: no bound)", b)
+        require(isinstance(self.intrinsics, bool), "windows.intrinsics", "true or false", self.intrinsics)
 
     def history_frames(self, hz: float) -> int:
         """H, the calibration history in frames at ``hz`` (0 without calibration history)."""
@@ -113,6 +117,9 @@ class Inputs:
             (m), left (m) and heading change (rad) in its body frame at the last observed frame
             (never its realised motion, which stays in the truth); None likewise. The camera's
             mount on the vehicle is fixed per task and not given.
+        camera_K: (B, 3, 3) the intrinsics of the window's camera at its last observed frame,
+            pixels (a calibrated camera: its pose is never given); None where the task's window
+            spec does not give them (``windows.intrinsics``).
     """
 
     target_sensor: NDArrayFloat32
@@ -132,6 +139,7 @@ class Inputs:
     ego_sensor: NDArrayFloat32 | None = None
     ego_odometry: NDArrayFloat32 | None = None
     ego_plan: NDArrayFloat32 | None = None
+    camera_K: NDArrayFloat32 | None = None
 
     def __len__(self) -> int:
         return int(self.target_sensor.shape[0])

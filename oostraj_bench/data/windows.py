@@ -325,6 +325,11 @@ def _gather(sc: DenseScene, cut: _Cut, k: int, how: _Cutting) -> dict:
                             f"frames, fewer than windows.t_pred = {spec.t_pred}")
         out.update({"ego_sensor": ego.sensor[obs], "ego_odometry": ego.odometry[obs],
                     "ego_plan": ego.plan[starts + t_obs - 1, :spec.t_pred]})
+    if spec.intrinsics:
+        if sc.camera_K is None:
+            raise DataError(f"windows.intrinsics: scene {sc.scene_id!r} has no known camera to give the intrinsics "
+                            "of (set it to false for this dataset)")
+        out["camera_K"] = sc.camera_K[starts + t_obs - 1]
     if how.history:
         excluded = cut if how.split in HELD_OUT else None
         calib_sensor, calib_box, calib_mask, calib_agent = _calibration(sc, cut, spec, how.history, excluded, k,
@@ -412,6 +417,7 @@ def _assemble(parts: list[dict], spec: WindowSpec, image_size: tuple[int, int], 
         ego_sensor=cat("ego_sensor", (T, 2), np.float32) if ego else None,
         ego_odometry=cat("ego_odometry", (T, 2), np.float32) if ego else None,
         ego_plan=cat("ego_plan", (Tp, 3), np.float32) if ego else None,
+        camera_K=cat("camera_K", (3, 3), np.float32) if spec.intrinsics else None,
     )
     truth = Truth(
         box_obs=cat("box_obs", (T, 4), np.float32),

@@ -40,49 +40,93 @@ V1_EGO_DEPRECATED = ("v1: test windows overlap (future-GPS leak); no ego signals
                      "use synth-urban-ego-v2 and synth-highway-ego-v2")
 
 
+#: Why the v2 tasks are deprecated (issue 24): shown by ``oostraj tasks`` and on the board.
+V2_DEPRECATED = ("v2: one map shared by train and test; one rig (6 m, 12 deg, fx 528) that a model learns as three "
+                 "constants; 15 test cameras; GPS errors independent per agent and every agent with a receiver; on "
+                 "the moving-camera tasks the camera recoverable from coordinates (one grid frame with buildings, the "
+                 "highway ego always in lane 2 along x); use the v3 tasks")
+
+
+#: The v2 fixed-camera control's reason: only the sensors and the count of test windows changed.
+V2_FIXED_DEPRECATED = ("v2: GPS errors independent per agent and every agent with a receiver; 6 test scenes; use "
+                       "synth-urban-static-fixed-v3")
+
+
+def _v3(task_id: str, summary: str, **flags: object) -> tuple[TaskSpec, TaskSpec]:
+    """A v3 task and its mini (``generators/configs/<id>.toml`` and ``<id>-mini.toml``)."""
+    return (_synthetic(task_id, summary, f"generators/configs/{task_id}.toml", **flags),
+            _synthetic(f"{task_id}-mini", f"a small {task_id} for the demo and the tests (seconds to generate)",
+                       f"generators/configs/{task_id}-mini.toml", **flags))
+
+
+_V3 = (
+    *_v3("synth-urban-static-v3",
+         "SUMO street networks (24 maps; val/test scenes on maps no training scene uses), a pole camera beside a "
+         "street through a per-scene rig (height, pitch, roll, focal length; the intrinsics given), per-scene world "
+         "frames, GPS error shared by nearby receivers, half the pedestrians with a phone; 55 test cameras"),
+    *_v3("synth-urban-static-fixed-v3",
+         "the paper's regime: every scene, train and test alike, seen by the same pole and rig on one grid; the v3 "
+         "sensors; fixed-camera (exempt from the distinct-camera rule, which it exists to break)", fixed_camera=True),
+    *_v3("synth-urban-masked-v3",
+         "the paper's masked protocol on synth-urban-static-v3's kind of scenes, denser: a visible target is masked"),
+    *_v3("synth-urban-static-calib-v3",
+         "synth-urban-static-v3's scenes with a causal calibration history: (sensor, box) pairs of other agents seen "
+         "by the camera in the 10 s before each window"),
+    *_v3("synth-urban-ego-v3",
+         "SUMO grids with buildings (16 maps, val/test on held-out maps), a camera on a dedicated car through a "
+         "per-scene mount (the intrinsics given), per-scene world frames with the buildings; the car's GPS, odometry "
+         "and plan are inputs; the v3 sensors"),
+    *_v3("synth-highway-ego-v3",
+         "highway-env 5-lane highway, cars and trucks, a dashcam on an ego in a seeded lane that changes lanes, "
+         "through a per-scene mount (the intrinsics given), per-scene world frames; the ego's GPS, odometry and plan "
+         "are inputs"),
+)
+
+
 _BUILTIN = (
+    *_V3,
     _synthetic("synth-urban-static-v2",
              "SUMO grid, pedestrians and vehicles, a pole-mounted camera anywhere beside the streets; leak-free "
              "val/test windows, val/test cameras kept from training ones, per-scene world frames",
-             "generators/configs/synth-urban-static-v2.toml"),
+             "generators/configs/synth-urban-static-v2.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-static-v2-mini",
              "a small synth-urban-static-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-static-v2-mini.toml"),
+             "generators/configs/synth-urban-static-v2-mini.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-static-fixed-v2",
              "the paper's regime: every scene, train and test alike, seen by the same pole beside a street; "
              "leak-free val/test windows; fixed-camera (exempt from the distinct-camera rule, which it exists "
-             "to break)", "generators/configs/synth-urban-static-fixed-v2.toml", fixed_camera=True),
+             "to break)", "generators/configs/synth-urban-static-fixed-v2.toml", fixed_camera=True, deprecated=V2_FIXED_DEPRECATED),
     _synthetic("synth-urban-static-fixed-v2-mini",
              "a small synth-urban-static-fixed-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-static-fixed-v2-mini.toml", fixed_camera=True),
+             "generators/configs/synth-urban-static-fixed-v2-mini.toml", fixed_camera=True, deprecated=V2_FIXED_DEPRECATED),
     _synthetic("synth-urban-masked-v2",
              "the paper's masked protocol on denser, longer SUMO grid scenes: a visible target is masked; "
              "a target is never context in an overlapping val/test window",
-             "generators/configs/synth-urban-masked-v2.toml"),
+             "generators/configs/synth-urban-masked-v2.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-masked-v2-mini",
              "a small synth-urban-masked-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-masked-v2-mini.toml"),
+             "generators/configs/synth-urban-masked-v2-mini.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-static-calib-v2",
              "synth-urban-static-v2's scenes with a causal calibration history: (sensor, box) pairs of other "
              "agents seen by the camera in the 30 s before each window",
-             "generators/configs/synth-urban-static-calib-v2.toml"),
+             "generators/configs/synth-urban-static-calib-v2.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-static-calib-v2-mini",
              "a small synth-urban-static-calib-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-static-calib-v2-mini.toml"),
+             "generators/configs/synth-urban-static-calib-v2-mini.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-ego-v2",
              "SUMO grid with buildings, a camera on a dedicated car that keeps driving; targets within 60 m; the car's "
              "own GPS, odometry and traffic-free plan are inputs; leak-free val/test windows",
-             "generators/configs/synth-urban-ego-v2.toml"),
+             "generators/configs/synth-urban-ego-v2.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-ego-v2-mini",
              "a small synth-urban-ego-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-urban-ego-v2-mini.toml"),
+             "generators/configs/synth-urban-ego-v2-mini.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-highway-ego-v2",
              "highway-env 5-lane highway, cars and trucks, a 60 deg dashcam on an ego keeping the middle lane; targets "
              "within 80 m hidden by traffic or beside the view; the ego's GPS, odometry and plan are inputs",
-             "generators/configs/synth-highway-ego-v2.toml"),
+             "generators/configs/synth-highway-ego-v2.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-highway-ego-v2-mini",
              "a small synth-highway-ego-v2 for the demo and the tests (seconds to generate)",
-             "generators/configs/synth-highway-ego-v2-mini.toml"),
+             "generators/configs/synth-highway-ego-v2-mini.toml", deprecated=V2_DEPRECATED),
     _synthetic("synth-urban-static-v1",
              "SUMO grid, pedestrians and vehicles, pole-mounted camera at an intersection",
              "generators/configs/synth-urban-static-v1.toml", deprecated=V1_DEPRECATED),

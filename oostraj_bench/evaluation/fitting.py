@@ -3,6 +3,7 @@ as a checkpoint directory."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from oostraj_bench.infra.errors import TaskError
 from oostraj_bench.infra.names import canonical_model
 from oostraj_bench.evaluation.protocol import call_model, instantiate, load_model_class
 from oostraj_bench.evaluation.task_data import TaskData
+from oostraj_bench.data.samples import WindowSet
 
 
 def git_commit() -> str:
@@ -34,8 +36,29 @@ def timed(fn, *args):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
+#: The class attribute by which a model declares that its ``fit`` reads the training windows' true
+#: cameras (``Truth.camera_P``): only then does it receive them, and its records and rows say so.
+READS_TRAINING_CAMERAS = "reads_training_cameras"
+
+
+def reads_training_cameras(model: Any) -> bool:
+    """Whether ``model`` (a class or an instance) declares :data:`READS_TRAINING_CAMERAS`."""
+    return getattr(model if isinstance(model, type) else type(model), READS_TRAINING_CAMERAS, False) is True
+
+
+def without_cameras(windows: WindowSet | None) -> WindowSet | None:
+    """``windows`` with the true cameras left out of their truth (what ``fit`` receives unless the
+    model declares :data:`READS_TRAINING_CAMERAS`)."""
+    if windows is None or windows.truth.camera_P is None:
+        return windows
+    return WindowSet(windows.inputs, dataclasses.replace(windows.truth, camera_P=None))
+
+
 def fit_model(task: TaskData, model_spec: str, config: dict[str, Any] | None = None, seed: int = 0):
     """Instantiate ``model_spec`` with ``config`` and fit it on ``task``'s train (and val) windows.
+
+    The training truth holds the true cameras only for a model that declares it reads them
+    (:data:`READS_TRAINING_CAMERAS`, as RigPose does): a model cannot use them unannounced.
 
     Returns:
         (model, timing) with ``fit_wall_s`` and ``fit_cpu_s``.
@@ -43,7 +66,10 @@ def fit_model(task: TaskData, model_spec: str, config: dict[str, Any] | None = N
     cls = load_model_class(model_spec)
     model = instantiate(cls, dict(config or {}), seed, model_spec)
     val = task.val if len(task.val) else None
-    _, fit_wall, fit_cpu = timed(call_model, model_spec, "fit", model.fit, task.train, val)
+    train = task.train
+    if not reads_training_cameras(cls):
+        train, val = without_cameras(train), without_cameras(val)
+    _, fit_wall, fit_cpu = timed(call_model, model_spec, "fit", model.fit, train, val)
     return model, {"fit_wall_s": fit_wall, "fit_cpu_s": fit_cpu}
 
 

@@ -31,7 +31,7 @@ from oostraj_bench.evaluation.submission import read_predictions
 from oostraj_bench.evaluation.results import ResultRecord, write_record
 from oostraj_bench.evaluation.scoring import score
 from oostraj_bench.data.tasks import config_hash
-from oostraj_bench.evaluation.fitting import fit_model, git_commit, keep_checkpoint, load_checkpoint
+from oostraj_bench.evaluation.fitting import fit_model, git_commit, keep_checkpoint, load_checkpoint, reads_training_cameras
 from oostraj_bench.evaluation.per_window import NOT_CHECKED, predict_per_window
 from oostraj_bench.evaluation.task_data import TaskData
 
@@ -103,6 +103,11 @@ def evaluate(
                   n_boot=n_boot, bootstrap_seed=bootstrap_seed, reference=reference, protocol=protocol)
     if controlled is not None:
         rec.extra["control"] = controlled
+    if reads_training_cameras(model):
+        rec.extra["training_cameras"] = True   # its fit read the training windows' true cameras
+    report = getattr(model, "fit_report", None)
+    if callable(report):   # a trained model's epochs, stop reason and validation curve
+        rec.extra["training"] = report()
     return rec
 
 

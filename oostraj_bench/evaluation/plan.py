@@ -12,6 +12,8 @@ A plan is TOML::
     model = "baselines.learned:OOSTraj"   # module:Class
     config = { vpp = "linear" }           # keyword arguments (optional)
     seeds = [0, 1, 2]                     # optional: this model's seeds instead of the plan's
+    control = "shuffled-target"           # optional: score it under a control (the name ends
+                                          # with the control's suffix, as its records' do)
 
     [[table]]
     id = "table1"
@@ -33,6 +35,7 @@ from typing import Any
 from oostraj_bench.infra.config import load_config_file
 from oostraj_bench.infra.errors import ConfigError
 from oostraj_bench.infra.names import canonical_model
+from oostraj_bench.evaluation.controls import CONTROL_SUFFIX
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,9 @@ class PlanModel:
     model: str
     config: dict[str, Any] = field(default_factory=dict)
     seeds: tuple[int, ...] | None = None  # None: the plan's seeds
+    #: A control to score it under (:mod:`~oostraj_bench.evaluation.controls`; "": none). The
+    #: entry's name then ends with the control's suffix, as its records' names do.
+    control: str = ""
 
 
 @dataclass(frozen=True)
@@ -102,15 +108,22 @@ def parse_plan(raw: dict[str, Any], where: str = "plan") -> Plan:
         w = f"{where}: model[{i}]"
         if not isinstance(m, dict):
             raise ConfigError(f"{w}: expected a table")
-        _keys(m, w, {"name", "model", "config", "seeds"}, {"name", "model"})
+        _keys(m, w, {"name", "model", "config", "seeds", "control"}, {"name", "model"})
         if not isinstance(m.get("config", {}), dict):
             raise ConfigError(f"{w}: config: expected a table")
         for key in ("name", "model"):
             if not isinstance(m[key], str) or not m[key]:
                 raise ConfigError(f"{w}: {key}: expected a non-empty string, got {m[key]!r}")
         own = tuple(_seed_list(m["seeds"], f"{w}: seeds")) if "seeds" in m else None
+        control = m.get("control", "")
+        if control:
+            if control not in CONTROL_SUFFIX:
+                raise ConfigError(f"{w}: control: expected one of {sorted(CONTROL_SUFFIX)}, got {control!r}")
+            if not m["name"].endswith(CONTROL_SUFFIX[control]):
+                raise ConfigError(f"{w}: name: a control's entry is named like its records, ending with "
+                                  f"{CONTROL_SUFFIX[control]!r}, got {m['name']!r}")
         # the canonical (short) model name, as records write it, so that tables find their records
-        models.append(PlanModel(m["name"], canonical_model(m["model"]), dict(m.get("config", {})), own))
+        models.append(PlanModel(m["name"], canonical_model(m["model"]), dict(m.get("config", {})), own, control))
     if not models:
         raise ConfigError(f"{where}: model: expected at least one [[model]] table")
     names = [m.name for m in models]

@@ -44,6 +44,7 @@ class PlanJob:
     seed: int
     path: Path
     checkpoint: Path | None = None
+    control: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,9 +72,12 @@ def fit_job(task: Any, job: PlanJob, settings: FitSettings) -> ResultRecord:
     from oostraj_bench.evaluation.harness import evaluate
     from oostraj_bench.evaluation.threads import torch_threads
 
+    from oostraj_bench.evaluation.controls import CONTROL_SUFFIX
+
+    name = job.name[:-len(CONTROL_SUFFIX[job.control])] if job.control else job.name
     with torch_threads(settings.threads):
-        rec = evaluate(task, job.model, job.config, seed=job.seed, name=job.name, n_boot=settings.n_boot,
-                       bootstrap_seed=settings.bootstrap_seed, keep=job.checkpoint)
+        rec = evaluate(task, job.model, job.config, seed=job.seed, name=name, n_boot=settings.n_boot,
+                       bootstrap_seed=settings.bootstrap_seed, keep=job.checkpoint, control=job.control or None)
     return dataclasses.replace(rec, extra={**rec.extra, "torch_threads": settings.threads})
 
 
@@ -187,7 +191,8 @@ def plan_jobs(plan: Plan, results: str | Path, hashes: dict[str, str], data: dic
                       if checkpoints is not None and keep and m.name in keep and seed == KEPT_SEED else None)
                 missing = ck is not None and not has_checkpoint(ck, hashes[task_id], m.model, dict(m.config), seed)
                 if missing or not has_record(path, hashes[task_id]):
-                    jobs.append(PlanJob(task_id, data.get(task_id), m.name, m.model, dict(m.config), seed, path, ck))
+                    jobs.append(PlanJob(task_id, data.get(task_id), m.name, m.model, dict(m.config), seed, path, ck,
+                                        m.control))
     return jobs
 
 

@@ -42,6 +42,17 @@ class GpsNoiseConfig:
     ``sqrt(sigma_white_m**2 + sigma_bias_m**2)``. Where the scene has buildings and
     ``multipath_near_m > 0``, fixes within that distance of a building are multipath outliers
     ``multipath_factor`` times as often.
+
+    ``shared_sigma_m`` > 0 adds an error shared by receivers near each other (the errors of
+    the satellites and of the atmosphere that every receiver of an area sees, :class:`SharedGpsField`):
+    a zero-mean Gaussian field over the ground and time, per-axis standard deviation
+    ``shared_sigma_m``, spatial correlation ``exp(-d**2 / (2 shared_length_m**2))`` at distance
+    ``d`` and temporal correlation ``exp(-|dt| / shared_tau_s)``. The stationary per-axis sigma is
+    then ``sqrt(sigma_white_m**2 + sigma_bias_m**2 + shared_sigma_m**2)``.
+
+    ``phone_share`` in (0, 1]: the seeded share of pedestrians that carry a receiver (a phone);
+    the others have no sensor track (NaN), so they are never a target or a context agent, but
+    still occlude and appear in images. Vehicles always carry one.
     """
 
     rate_hz: float = 1.0
@@ -53,6 +64,10 @@ class GpsNoiseConfig:
     dropout_prob: float = 0.02
     multipath_near_m: float = 0.0
     multipath_factor: float = 4.0
+    shared_sigma_m: float = 0.0
+    shared_length_m: float = 200.0
+    shared_tau_s: float = 60.0
+    phone_share: float = 1.0
 
     def __post_init__(self) -> None:
         w = "noise.gps"
@@ -65,11 +80,66 @@ class GpsNoiseConfig:
         _number(0 <= self.dropout_prob < 1, self.dropout_prob, f"{w}.dropout_prob", "probability in [0, 1)")
         _number(self.multipath_near_m >= 0, self.multipath_near_m, f"{w}.multipath_near_m", "distance >= 0 m")
         _number(self.multipath_factor >= 1, self.multipath_factor, f"{w}.multipath_factor", "factor >= 1")
+        _number(self.shared_sigma_m >= 0, self.shared_sigma_m, f"{w}.shared_sigma_m", "sigma >= 0 m")
+        _number(self.shared_length_m > 0, self.shared_length_m, f"{w}.shared_length_m", "correlation length > 0 m")
+        _number(self.shared_tau_s > 0, self.shared_tau_s, f"{w}.shared_tau_s", "correlation time > 0 s")
+        _number(0 < self.phone_share <= 1, self.phone_share, f"{w}.phone_share",
+                "share in (0, 1] of the pedestrians that carry a receiver")
 
     @property
     def stationary_sigma_m(self) -> float:
         """Per-axis standard deviation of the error without outliers, metres."""
-        return float(np.hypot(self.sigma_white_m, self.sigma_bias_m))
+        return float(np.sqrt(self.sigma_white_m ** 2 + self.sigma_bias_m ** 2 + self.shared_sigma_m ** 2))
+
+
+#: Random Fourier features of the shared GPS error field (per axis).
+SHARED_FEATURES = 64
+
+
+@dataclass(frozen=True)
+class SharedGpsField:
+    """One scene's shared GPS error: a sum of random Fourier features whose amplitudes evolve as
+    unit Gauss-Markov processes sampled on a time grid (``dt`` s from ``t0``).
+
+    ``e_a(p, t) = sigma * sqrt(2 / K) * sum_k A_ak(t) cos(w_ak . p + phi_ak)`` for each axis
+    ``a``, with ``w_ak ~ N(0, I / L**2)`` (a Gaussian spatial covariance of length ``L``) and
+    ``phi_ak`` uniform: receivers metres apart see nearly the same error, receivers ``3 L``
+    apart independent ones.
+    """
+
+    sigma: float
+    wave: np.ndarray       # (2, K, 2) 1/m
+    phase: np.ndarray      # (2, K) rad
+    amplitude: np.ndarray  # (G, 2, K) unit Gauss-Markov, on the time grid
+    t0: float
+    dt: float
+
+    def __call__(self, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """The error (S, 2) metres at times ``t`` (S,) s and positions ``xy`` (S, 2) m (amplitudes
+        linearly interpolated in time, held at the grid's ends)."""
+        g = np.clip((np.asarray(t, np.float64) - self.t0) / self.dt, 0.0, len(self.amplitude) - 1.0)
+        i = np.minimum(np.floor(g).astype(np.int64), len(self.amplitude) - 2) if len(self.amplitude) > 1 else \
+            np.zeros(len(g), np.int64)
+        f = (g - i)[:, None, None]
+        j = np.minimum(i + 1, len(self.amplitude) - 1)
+        amp = self.amplitude[i] * (1.0 - f) + self.amplitude[j] * f                   # (S, 2, K)
+        arg = np.einsum("akd,sd->sak", self.wave, np.asarray(xy, np.float64)) + self.phase[None]
+        k = self.wave.shape[1]
+        return self.sigma * np.sqrt(2.0 / k) * np.sum(amp * np.cos(arg), axis=-1)
+
+
+def shared_gps_field(cfg: GpsNoiseConfig, t0: float, t1: float, rng: np.random.Generator) -> SharedGpsField | None:
+    """The shared error field of a scene spanning ``[t0, t1]`` seconds (None where
+    ``cfg.shared_sigma_m`` is 0), every draw from ``rng``."""
+    if cfg.shared_sigma_m <= 0:
+        return None
+    k = SHARED_FEATURES
+    wave = rng.standard_normal((2, k, 2)) / cfg.shared_length_m
+    phase = rng.uniform(0.0, 2.0 * np.pi, (2, k))
+    dt = min(1.0, cfg.shared_tau_s / 10.0)
+    n = int(np.ceil(max(t1 - t0, 0.0) / dt)) + 2
+    amp = gauss_markov(n, dt, 1.0, cfg.shared_tau_s, rng, dims=2 * k).reshape(n, 2, k)
+    return SharedGpsField(float(cfg.shared_sigma_m), wave, phase, amp, float(t0), float(dt))
 
 
 def gauss_markov(n: int, dt: float, sigma: float, tau: float, rng: np.random.Generator, dims: int = 2) -> np.ndarray:
@@ -121,6 +191,7 @@ def resample(t_fix: np.ndarray, xy_fix: np.ndarray, t: np.ndarray) -> tuple[np.n
 def simulate_gps(
     t: np.ndarray, xy: np.ndarray, cfg: GpsNoiseConfig, rng: np.random.Generator,
     near_building: Callable[[np.ndarray], np.ndarray] | None = None,
+    shared: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Noisy GPS of one agent, resampled to its frame times.
 
@@ -131,6 +202,8 @@ def simulate_gps(
         rng: the source of every draw.
         near_building: maps fix positions (S, 2) m to (S,) bool, True within
             ``cfg.multipath_near_m`` of a building (more multipath there); None: no buildings.
+        shared: the scene's shared error, ``shared(t_fix (S,), xy_fix (S, 2)) -> (S, 2)`` metres
+            (:class:`SharedGpsField`), added to every fix; None: none.
 
     Returns:
         ``(interpolated, nearest)``, each (T, 2) metres.
@@ -147,6 +220,8 @@ def simulate_gps(
     if near_building is not None and cfg.multipath_near_m > 0:
         prob = np.where(near_building(true_fix), min(cfg.outlier_prob * cfg.multipath_factor, 1.0), cfg.outlier_prob)
     err, kept = sample_gps_errors(len(t_fix), cfg, rng, prob)
+    if shared is not None:
+        err = err + shared(t_fix, true_fix)
     return resample(t_fix[kept], true_fix[kept] + err[kept], t)
 
 

@@ -322,13 +322,13 @@ def test_deprecated_tasks_are_marked_and_come_after_current_ones(tmp_path: Path,
     from oostraj_bench.evaluation.catalogue import default_registry
 
     rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)
-    recs = [_record(rec, task="synth-urban-static-v1"), _record(rec, task="synth-urban-static-v2")]
+    recs = [_record(rec, task="synth-urban-static-v2"), _record(rec, task="synth-urban-static-v3")]
     md = render_markdown(recs)
-    reason = default_registry().get("synth-urban-static-v1").deprecated
-    assert reason and not default_registry().get("synth-urban-static-v2").deprecated
-    assert md.index("## synth-urban-static-v2") < md.index("## synth-urban-static-v1")
-    v1 = md[md.index("## synth-urban-static-v1"):]
-    assert v1.splitlines()[2].startswith("**Deprecated**:") and "**Deprecated**" not in md[:md.index("## synth-urban-static-v1")]
+    reason = default_registry().get("synth-urban-static-v2").deprecated
+    assert reason and not default_registry().get("synth-urban-static-v3").deprecated
+    assert md.index("## synth-urban-static-v3") < md.index("## synth-urban-static-v2")
+    v1 = md[md.index("## synth-urban-static-v2"):]
+    assert v1.splitlines()[2].startswith("**Deprecated**:") and "**Deprecated**" not in md[:md.index("## synth-urban-static-v2")]
     assert "<p class='deprecated'><b>Deprecated</b>" in render_html(recs)
 
 
@@ -337,11 +337,11 @@ def test_a_fixed_camera_task_is_declared_on_the_board(tiny_task) -> None:
     from oostraj_bench.board.site import render_html
 
     rec = evaluate(tiny_task, "baselines.constant:SensorConstant", n_boot=10)
-    recs = [_record(rec, task="synth-urban-static-fixed-v2"), _record(rec, task="synth-urban-static-v2")]
+    recs = [_record(rec, task="synth-urban-static-fixed-v3"), _record(rec, task="synth-urban-static-v3")]
     md = render_markdown(recs)
-    fixed = md[md.index("## synth-urban-static-fixed-v2"):]
-    assert f"**{FIXED_CAMERA_NOTE}**" in fixed and FIXED_CAMERA_NOTE not in md[md.index("## synth-urban-static-v2"):
-                                                                               md.index("## synth-urban-static-fixed-v2")]
-    assert "[synth-urban-static-fixed-v2](#synth-urban-static-fixed-v2) (fixed camera)" in md
+    fixed = md[md.index("## synth-urban-static-fixed-v3"):]
+    assert f"**{FIXED_CAMERA_NOTE}**" in fixed and FIXED_CAMERA_NOTE not in md[md.index("## synth-urban-static-v3"):
+                                                                               md.index("## synth-urban-static-fixed-v3")]
+    assert "[synth-urban-static-fixed-v3](#synth-urban-static-fixed-v3) (fixed camera)" in md
     html = render_html(recs)
     assert html.count("<span class='tag'>fixed camera</span>") == 1 and html.count("<p class='fixed'>") == 1

@@ -54,8 +54,12 @@ DIGESTS = Path(__file__).with_name("scene_digests.py")
 MANIFEST = ROOT / "identities.json"
 
 REGISTRY = default_registry()
-#: Every registered synthetic task's mini (a real-data task has no producer).
-MINIS = sorted(t for t in REGISTRY.ids() if t.endswith("-mini") and REGISTRY.get(t).producer)
+#: Every current (not deprecated) synthetic task's mini (a real-data task has no producer). The
+#: deprecated minis' bytes are frozen too: ``benchmarks/check_identities.py --minis`` regenerates
+#: every mini, deprecated ones included, against the manifest (their scenes here would double the
+#: suite's slowest test).
+MINIS = sorted(t for t in REGISTRY.ids()
+               if t.endswith("-mini") and REGISTRY.get(t).producer and not REGISTRY.get(t).deprecated)
 KINDS = ("agents", "tracks", "cameras")
 
 

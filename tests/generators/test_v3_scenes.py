@@ -1,0 +1,246 @@
+"""The v3 scene rules (issue 24): several road networks with val/test scenes on maps no training
+scene uses, per-scene rigs with the intrinsics given to models, world transforms with buildings,
+GPS error shared by nearby receivers, and a share of pedestrians without a phone. The generated
+task here is tiny (4 short scenes on 3 small maps), so that every rule is checked on real SUMO
+output in seconds."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from oostraj_bench.data.samples import window_spec
+from oostraj_bench.data.storage import read_dataset
+from oostraj_bench.data.windows import build_windows
+from oostraj_bench.geometry.noise import GpsNoiseConfig, shared_gps_field
+from oostraj_bench.infra.errors import ConfigError
+from oostraj_bench.generators.annotate import phone_carriers, stored_buildings
+from oostraj_bench.generators.camera_rig import CameraConfig, draw_rig
+from oostraj_bench.generators.maps import draw_maps, map_counts
+from oostraj_bench.generators.pipeline import draw_task, generate
+from oostraj_bench.generators.scene_draws import SceneDraw, WorldTransform
+from oostraj_bench.generators.scene_tables import scene_tables
+from oostraj_bench.generators.sumo_config import SumoGridConfig
+from oostraj_bench.generators.task_config import parse_config
+
+from conftest import TINY_CONFIG
+
+#: A v3-shaped tiny task: 3 maps (one per split), per-scene rigs, shared GPS error, half the
+#: pedestrians with a phone, the intrinsics in the inputs.
+V3_TINY = copy.deepcopy(TINY_CONFIG)
+V3_TINY["task"].update(name="tiny-v3-test", n_scenes=4, split_fractions=[0.5, 0.25, 0.25], world_transform=True,
+                       float_grid=True)
+V3_TINY["sumo"].update(maps=3, map_grid_number=[2, 3], map_grid_length=[70.0, 110.0], map_irregular=0.0,
+                       map_split=[0.34, 0.33, 0.33], pedestrian_period_s=1.0)
+V3_TINY["camera"] = {"placement": "continuous", "yaw_jitter_deg": 30.0, "mount_height_range_m": [4.0, 9.0],
+                     "pitch_range_deg": [8.0, 18.0], "roll_range_deg": [-3.0, 3.0], "focal_range_px": [420.0, 880.0]}
+V3_TINY["noise"]["gps"].update(shared_sigma_m=2.5, phone_share=0.5)
+V3_TINY["windows"].update(intrinsics=True, min_context=1)
+
+
+@pytest.fixture(scope="module")
+def v3_tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("v3tiny") / "data"
+    generate(copy.deepcopy(V3_TINY), out, workers=1, progress=False)
+    return out
+
+
+# -- maps -----------------------------------------------------------------------------------------
+
+def test_val_and_test_scenes_run_on_maps_no_training_scene_uses(v3_tiny: Path) -> None:
+    ds = read_dataset(v3_tiny)
+    maps = ds.meta.extra["maps"]
+    split_of = {sid: split for split, ids in ds.meta.splits.items() for sid in ids}
+    assert {m["split"] for m in maps.values()} == {"train", "val", "test"}
+    for m in maps.values():
+        assert all(split_of[s] == m["split"] for s in m["scenes"])
+    on = [s for m in maps.values() for s in m["scenes"]]
+    assert sorted(on) == sorted(split_of)                     # every scene on exactly one map
+    # the maps differ: their grids or spacings are drawn per map
+    assert len({(tuple(m["grid"]), tuple(m["spacing_m"])) for m in maps.values()}) == 3
+
+
+def test_a_map_split_that_leaves_a_split_without_maps_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"^sumo\.map_split: .*val split without a map"):
+        map_counts(3, (0.8, 0.01, 0.19))
+    assert map_counts(24, (0.4, 0.15, 0.45)) == {"train": 10, "val": 3, "test": 11}
+    with pytest.raises(ConfigError, match=r"^sumo\.map_split:"):
+        SumoGridConfig(maps=4, map_grid_number=(2, 3), map_grid_length=(70.0, 90.0), map_split=(0.5, 0.5))
+
+
+def test_maps_are_drawn_per_split_and_each_scene_of_a_split_is_on_one_of_its_maps() -> None:
+    sumo = SumoGridConfig(maps=5, map_grid_number=(2, 4), map_grid_length=(60.0, 120.0), map_irregular=0.5,
+                          map_split=(0.4, 0.2, 0.4))
+    maps, scene_map = draw_maps(sumo, 11, {"train": [0, 1, 2], "val": [3], "test": [4, 5]})
+    assert [m.split for m in maps] == ["train", "train", "val", "test", "test"]
+    assert {i: maps[scene_map[i]].split for i in range(6)} == {0: "train", 1: "train", 2: "train", 3: "val",
+                                                               4: "test", 5: "test"}
+    for m in maps:
+        assert len(m.streets) and np.all(np.hypot(*(m.streets[:, 1] - m.streets[:, 0]).T) > 1.0)
+        if not m.irregular:   # a grid: nx (ny - 1) + ny (nx - 1) streets between its junctions
+            assert len(m.junctions) == m.nx * m.ny
+            assert len(m.streets) == m.nx * (m.ny - 1) + m.ny * (m.nx - 1)
+    again, _ = draw_maps(sumo, 11, {"train": [0, 1, 2], "val": [3], "test": [4, 5]})
+    assert [(m.nx, m.ny, m.lx, m.ly, m.net_seed) for m in again] == [(m.nx, m.ny, m.lx, m.ly, m.net_seed) for m in maps]
+    held, _ = draw_maps(sumo, 11, {"train": [0, 1, 2], "val": [3], "test": [4, 5]}, test_seed=999)
+    assert [m.net_seed for m in held[:3]] == [m.net_seed for m in maps[:3]]
+    assert [m.net_seed for m in held[3:]] != [m.net_seed for m in maps[3:]]
+
+
+def test_buildings_refuse_an_irregular_network_and_maps_refuse_what_needs_one_network() -> None:
+    bad = copy.deepcopy(V3_TINY)
+    bad["sumo"]["map_irregular"] = 0.5
+    bad["camera"] = {"mode": "ego"}
+    bad["buildings"] = {"enabled": True}
+    with pytest.raises(ConfigError, match=r"^buildings\.enabled: expected false with an irregular"):
+        parse_config(bad)
+    sep = copy.deepcopy(V3_TINY)
+    sep["camera"].update(min_separation_m=10.0, min_separation_deg=20.0)
+    with pytest.raises(ConfigError, match=r"^camera\.min_separation_m: expected 0 with sumo\.maps"):
+        parse_config(sep)
+
+
+# -- rigs and intrinsics --------------------------------------------------------------------------
+
+def test_every_scene_has_its_own_rig_within_the_ranges_and_models_get_its_intrinsics(v3_tiny: Path) -> None:
+    ds = read_dataset(v3_tiny)
+    cams = ds.cameras
+    fx = cams.column("fx").to_numpy()
+    height = -np.einsum("cji,cj->ci", np.stack([cams.column(f"r{i}{j}").to_numpy() for i in (1, 2, 3)
+                                                 for j in (1, 2, 3)], -1).reshape(-1, 3, 3),
+                        np.stack([cams.column(f"t{k}").to_numpy() for k in (1, 2, 3)], -1))[:, 2]
+    assert len(np.unique(fx)) == len(fx) == 4
+    assert np.all((420.0 <= fx) & (fx <= 880.0)) and np.all((4.0 - 1e-6 <= height) & (height <= 9.0 + 1e-6))
+    spec = window_spec(ds.meta.config)
+    w = build_windows(ds, "train", spec, ds.meta.task_seed)
+    K = {sid: k for sid, k in zip(cams.column("scene_id").to_pylist(), fx)}
+    assert w.inputs.camera_K is not None and w.inputs.camera_K.shape == (len(w), 3, 3)
+    np.testing.assert_allclose(w.inputs.camera_K[:, 0, 0], [K[s] for s in w.truth.scene_id], rtol=1e-6)
+    # the intrinsics, never the pose: the model's K times nothing it is given makes the projection
+    assert np.all(w.inputs.camera_K[:, 2] == np.array([0.0, 0.0, 1.0], np.float32))
+
+
+def test_rig_draws_stay_in_their_ranges_and_keep_the_ratio_of_the_focal_lengths() -> None:
+    cam = CameraConfig(fx=500.0, fy=510.0, mount_height_range_m=(3.0, 5.0), pitch_range_deg=(5.0, 9.0),
+                       focal_range_px=(400.0, 600.0))
+    rigs = np.array([draw_rig(cam, np.random.default_rng(i)) for i in range(200)])
+    assert np.all((3.0 <= rigs[:, 0]) & (rigs[:, 0] <= 5.0)) and np.all((5.0 <= rigs[:, 1]) & (rigs[:, 1] <= 9.0))
+    assert np.all(rigs[:, 2] == 0.0)                       # no roll range: the fixed roll
+    np.testing.assert_allclose(rigs[:, 4] / rigs[:, 3], 510.0 / 500.0)
+    assert rigs[:, 3].std() > 40.0                          # drawn, not the nominal 500
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("mount_height_range_m", (-1.0, 3.0), r"^camera\.mount_height_range_m: .*under or on the ground"),
+    ("pitch_range_deg", (-40.0, 10.0), r"^camera\.pitch_range_deg: .*sees only sky"),
+    ("focal_range_px", (600.0, 400.0), r"^camera\.focal_range_px: expected \[min, max\] with min <= max"),
+])
+def test_a_rig_range_under_ground_or_at_the_sky_is_refused(key, value, message) -> None:
+    with pytest.raises(ConfigError, match=message):   # one line naming the key
+        CameraConfig(**{key: value})
+    with pytest.raises(ConfigError, match=r"^camera\.placement: expected no per-scene rig ranges with 'fixed'"):
+        CameraConfig(placement="fixed", pitch_range_deg=(5.0, 10.0))
+
+
+# -- world frames with buildings ------------------------------------------------------------------
+
+def test_a_world_transform_moves_the_buildings_and_changes_no_box_visibility_or_occlusion() -> None:
+    config = copy.deepcopy(TINY_CONFIG)
+    config["task"]["name"] = "tiny-buildings"
+    config["camera"] = {"mode": "ego"}
+    config["buildings"] = {"enabled": True}
+    config["noise"]["gps"]["multipath_near_m"] = 5.0
+    cfg = parse_config(config)
+    rec = cfg.source.record(cfg.scene, 5, "s0000")
+    plain = scene_tables(rec, cfg, "s0000", 5, draw=SceneDraw(0, "train", 5))
+    world = WorldTransform(1.1, 250.0, -80.0)
+    moved = scene_tables(rec, cfg, "s0000", 5, draw=SceneDraw(0, "train", 5, world=world))
+    a, b = plain["tracks"], moved["tracks"]
+    for name in ("box_x", "box_y", "box_w", "box_h"):
+        np.testing.assert_allclose(b[name], a[name], atol=1e-6, rtol=1e-9)
+    for name in ("visible", "in_image"):
+        assert np.array_equal(a[name], b[name])
+    np.testing.assert_allclose(b["occlusion_building"], a["occlusion_building"], atol=1e-9)
+    assert np.nanmax(a["occlusion_building"]) > 0.5                    # the buildings do hide agents
+    x, y = world.xy(a["world_x"], a["world_y"])
+    np.testing.assert_allclose(b["world_x"], x, atol=1e-6)
+    np.testing.assert_allclose(b["world_y"], y, atol=1e-6)
+    # stored footprints: the plain boxes' corners carried by the transform
+    assert plain["buildings"].shape[1] == 5 and moved["buildings"].shape[1] == 9
+    np.testing.assert_allclose(moved["buildings"], stored_buildings(plain["buildings"], world))
+    cx, cy = world.xy(plain["buildings"][:, 0], plain["buildings"][:, 1])
+    np.testing.assert_allclose(moved["buildings"][:, 0:2], np.stack([cx, cy], -1))
+
+
+# -- sensors --------------------------------------------------------------------------------------
+
+def test_the_shared_gps_error_is_shared_by_near_receivers_only() -> None:
+    cfg = GpsNoiseConfig(shared_sigma_m=2.5, shared_length_m=200.0, shared_tau_s=60.0)
+    near, far, same_t = [], [], []
+    for seed in range(300):
+        field = shared_gps_field(cfg, 0.0, 100.0, np.random.default_rng(seed))
+        e = field(np.array([10.0, 10.0, 10.0, 90.0]), np.array([[0.0, 0.0], [5.0, 0.0], [2000.0, 0.0], [0.0, 0.0]]))
+        near.append((e[0], e[1]))
+        far.append((e[0], e[2]))
+        same_t.append((e[0], e[3]))
+    near, far, same_t = (np.array(v) for v in (near, far, same_t))
+    corr = lambda p: np.corrcoef(p[:, 0, 0], p[:, 1, 0])[0, 1]  # noqa: E731
+    assert corr(near) > 0.95 and abs(corr(far)) < 0.2
+    assert 0.1 < corr(same_t) < 0.6                             # 80 s apart: exp(-80 / 60) = 0.26
+    assert 2.1 < near[:, 0].std() < 2.9                         # per-axis sigma 2.5 m
+    assert shared_gps_field(GpsNoiseConfig(), 0.0, 10.0, np.random.default_rng(0)) is None
+
+
+def test_pedestrians_without_a_phone_are_never_targets_or_context(v3_tiny: Path) -> None:
+    ds = read_dataset(v3_tiny)
+    tr = ds.tracks
+    key = lambda t: np.char.add(t.column("scene_id").to_numpy(zero_copy_only=False).astype(str),  # noqa: E731
+                                np.char.add("/", t.column("agent_id").to_numpy(zero_copy_only=False).astype(str)))
+    has = np.isfinite(tr.column("sensor_x").to_numpy())
+    rows = key(tr)
+    without = set(rows[~has].tolist())
+    assert without and without.isdisjoint(set(rows[has].tolist()))      # no phone: no fix on any row
+    types = dict(zip(key(ds.agents).tolist(), ds.agents.column("type").to_pylist()))
+    assert {types[a] for a in without} == {"pedestrian"}                   # vehicles always carry one
+    spec = window_spec(ds.meta.config)
+    for split in ("train", "test"):
+        w = build_windows(ds, split, spec, ds.meta.task_seed)
+        ids = np.char.add(w.truth.scene_id.astype(str), np.char.add("/", w.truth.target_id.astype(str)))
+        assert without.isdisjoint(ids.tolist())
+        ctx = w.truth.context_id.astype(str)
+        scenes = np.repeat(w.truth.scene_id.astype(str)[:, None], ctx.shape[1], axis=1)
+        used = np.char.add(scenes, np.char.add("/", ctx))[ctx != ""]
+        assert without.isdisjoint(used.tolist())
+        assert np.isfinite(w.inputs.target_sensor).all()
+
+
+def test_the_phone_share_is_a_seeded_share_of_the_pedestrians() -> None:
+    types = np.array(["pedestrian"] * 4000 + ["vehicle"] * 50)
+    carries = phone_carriers(types, 0.3, 4)
+    assert carries[4000:].all() and abs(carries[:4000].mean() - 0.3) < 0.03
+    assert np.array_equal(carries, phone_carriers(types, 0.3, 4))
+    assert phone_carriers(types, 1.0, 4).all()
+    with pytest.raises(ConfigError, match=r"^noise\.gps\.phone_share:"):
+        GpsNoiseConfig(phone_share=0.0)
+
+
+def test_the_new_keys_at_their_defaults_leave_the_stored_config_as_before() -> None:
+    from oostraj_bench.generators.stored_config import normalize_config
+
+    stored = normalize_config(copy.deepcopy(TINY_CONFIG))
+    assert "phone_share" not in stored["noise"]["gps"] and "maps" not in stored["sumo"]
+    assert "intrinsics" not in stored["windows"] and "focal_range_px" not in stored["camera"]
+    v3 = normalize_config(copy.deepcopy(V3_TINY))
+    assert v3["noise"]["gps"]["phone_share"] == 0.5 and v3["sumo"]["maps"] == 3 and v3["windows"]["intrinsics"]
+
+
+def test_the_drawn_task_carries_its_maps_and_rigs_into_every_scene() -> None:
+    cfg, _ = draw_task(parse_config(copy.deepcopy(V3_TINY)))
+    assert len(cfg.maps) == 3
+    for d in cfg.scenes:
+        assert d.rig is not None and d.network is not None and d.map_index >= 0
+        assert dataclasses.replace(cfg.scene, **d.network).maps == 0

@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 DEMO    := runs/demo
 export OOSTRAJ_HOME ?= $(CURDIR)/runs/cache
 
-.PHONY: demo test bench bench-paper leaderboard leaderboard-v1 clean lock check-identities
+.PHONY: demo test bench bench-paper leaderboard leaderboard-v2 leaderboard-v1 clean lock check-identities
 
 # Every package at the version of the lock (constraints.txt; `make lock` updates it).
 LOCK    := constraints.txt
@@ -33,14 +33,14 @@ check-identities: $(STAMP)
 	$(BIN)/python benchmarks/check_identities.py --workers 2
 
 # The demo, in two acts (baselines/configs/demo.toml, fits side by side on both cores):
-# 1. a camera per scene (synth-urban-static-v2-mini): reading a camera from a handful of pairs,
+# 1. a camera per scene (synth-urban-static-v3-mini): reading a camera from a handful of pairs,
 # geometry (CalibratedPinhole, RigPose) comes near the true-camera reference and the learned models
 # sit at the floor; 2. one fixed camera for every scene (the paper's regime,
-# synth-urban-static-fixed-v2-mini): OOSTraj and a vanilla GRU with the paper's inputs learn the
+# synth-urban-static-fixed-v3-mini): OOSTraj and a vanilla GRU with the paper's inputs learn the
 # camera by heart. Then a small OOSTraj is trained, kept as a checkpoint and scored from it, and
 # the board is printed.
-MINI := synth-urban-static-v2-mini
-FIXED_MINI := synth-urban-static-fixed-v2-mini
+MINI := synth-urban-static-v3-mini
+FIXED_MINI := synth-urban-static-fixed-v3-mini
 demo: $(STAMP)
 	rm -rf $(DEMO)/results
 	$(BIN)/oostraj tasks
@@ -70,16 +70,21 @@ bench: $(STAMP)
 bench-paper: $(STAMP)
 	$(BIN)/python benchmarks/training.py --paper-budget 5
 
-# Regenerate the published board. The v2 tasks (leak-free windows, per-window protocol,
-# distinct cameras): the floors, the geometric baselines and the default OOSTraj (3 seeds) of
-# baselines/configs/board_v2.toml, and the moving-camera v2 tasks (ego inputs) with
-# baselines/configs/board_ego_v2.toml (keeping the seed-0 OOSTraj and RigPose models in
-# leaderboard/checkpoints), Table 1 on the fixed-camera task (paper_table1_fixed.toml), then the
-# paper's Tables 1-3 on the five v2 tasks
-# (baselines/configs/paper_tables_v2.toml: 54 fits per task, days of CPU on two cores; resumable:
-# entries with a record for the task's current data are skipped), then the true-camera reference
-# of each task; the v1 records stay on the board, deprecated and folded. `make leaderboard-v1`
-# redoes the v1 records.
+# Regenerate the published board. The v3 tasks (held-out maps, per-scene rigs with the intrinsics
+# given, no camera in the coordinates, shared GPS error, a phone share): the floors, the control,
+# the geometric baselines, RigPose and the default OOSTraj (3 seeds) of baselines/configs/board_v3.toml
+# and board_ego_v3.toml (keeping the seed-0 OOSTraj and RigPose models in leaderboard/checkpoints),
+# Table 1 on the fixed-camera task (paper_table1_fixed_v3.toml), then the paper's Tables 1-3 on the
+# five other v3 tasks (paper_tables_v3.toml: 54 fits per task, days of CPU on two cores;
+# resumable: entries with a record for the task's current data are skipped), then the
+# true-camera reference of each task. The v2 and v1 records stay on the board, deprecated and
+# folded; `make leaderboard-v2` and `make leaderboard-v1` redo them.
+V3_PLAN := baselines/configs/board_v3.toml
+EGO_V3_PLAN := baselines/configs/board_ego_v3.toml
+V3_TASKS := synth-urban-static-v3 synth-urban-masked-v3 synth-urban-static-calib-v3 synth-urban-ego-v3 \
+	synth-highway-ego-v3 synth-urban-static-fixed-v3
+TABLES_V3 := baselines/configs/paper_tables_v3.toml
+TABLE1_FIXED_V3 := baselines/configs/paper_table1_fixed_v3.toml
 V2_PLAN := baselines/configs/board_v2.toml
 EGO_PLAN := baselines/configs/board_ego_v2.toml
 V2_TASKS := synth-urban-static-v2 synth-urban-masked-v2 synth-urban-static-calib-v2 synth-urban-ego-v2 \
@@ -88,16 +93,29 @@ PLAN := baselines/configs/paper_tables.toml
 TABLES_V2 := baselines/configs/paper_tables_v2.toml
 TABLE1_FIXED := baselines/configs/paper_table1_fixed.toml
 CHECKPOINTS := --checkpoints leaderboard/checkpoints --keep
+BOARD_PLANS := --plan $(TABLES_V3) --plan $(TABLE1_FIXED_V3) --plan $(TABLES_V2) --plan $(TABLE1_FIXED) --plan $(PLAN)
 leaderboard: $(STAMP)
-	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
-	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
+	for t in $(V3_TASKS); do \
+		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
+	done
+	$(BIN)/oostraj run-plan $(V3_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
+	$(BIN)/oostraj run-plan $(EGO_V3_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
+	$(BIN)/oostraj run-plan $(TABLE1_FIXED_V3) --results leaderboard/results --workers 2
+	$(BIN)/oostraj run-plan $(TABLES_V3) --results leaderboard/results --workers 2
+	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
+		$(BOARD_PLANS)
+
+# The v2 board (deprecated tasks): the same plans on the v2 tasks.
+leaderboard-v2: $(STAMP)
+	$(BIN)/oostraj run-plan $(V2_PLAN) --results leaderboard/results --workers 2
+	$(BIN)/oostraj run-plan $(EGO_PLAN) --results leaderboard/results --workers 2
 	$(BIN)/oostraj run-plan $(TABLE1_FIXED) --results leaderboard/results --workers 2
 	$(BIN)/oostraj run-plan $(TABLES_V2) --results leaderboard/results --workers 2
 	for t in $(V2_TASKS); do \
 		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
 	done
 	$(BIN)/oostraj leaderboard --results leaderboard/results --out leaderboard/README.md --html leaderboard/index.html \
-		--plan $(TABLES_V2) --plan $(TABLE1_FIXED) --plan $(PLAN)
+		$(BOARD_PLANS)
 
 # The v1 board: synth-urban-static-v1 with every geometric baseline and the reference, the other
 # v1 tasks with the two main geometric baselines and the reference, then the paper's Tables 1-3

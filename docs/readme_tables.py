@@ -1,12 +1,15 @@
-"""Write README's leaderboard summary from the published records, so that every figure it shows is
-a record's (``tests/test_docs.py`` checks it is current)::
+"""Write README's leaderboard summary and findings from the published records, so that every
+figure README quotes is a record's (``tests/test_docs.py`` checks both blocks are current, and
+that README's leaderboard section quotes no figure outside them)::
 
-    python docs/readme_tables.py            # rewrite the block between the markers in README.md
-    python docs/readme_tables.py --check    # exit 1 where README.md's block is not what the records give
+    python docs/readme_tables.py            # rewrite the blocks between the markers in README.md
+    python docs/readme_tables.py --check    # exit 1 where README.md's blocks are not what the records give
 
-The block: test SUM (mean over seeds) of the main rows on every current task, ▼ where a
+The summary: test SUM (mean over seeds) of the main rows on every current task, ▼ where a
 submission does not beat the task's better floor significantly (the board's mark), and the
-number of seeds where there are several.
+number of seeds where there are several. The findings: per current task, the best submission and
+how far it is from the reference, the reference against the better floor (is the task
+discriminative?), the control against the better floor, and the submissions marked ▼.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
 RESULTS = REPO / "leaderboard" / "results"
 START, END = "<!-- summary:start (python docs/readme_tables.py) -->", "<!-- summary:end -->"
+FINDINGS_START, FINDINGS_END = "<!-- findings:start (python docs/readme_tables.py) -->", "<!-- findings:end -->"
 
 #: The rows shown, by board label, in this order.
 ROWS = ("True-camera reference", "RigPose", "EgoPinhole", "CalibratedPinhole", "HomographyCV", "OOSTraj",
@@ -74,9 +78,47 @@ def summary(results: Path = RESULTS) -> str:
     return "\n".join([START, "", *head, *body, "", foot, "", END])
 
 
-def replaced(text: str, block: str) -> str:
-    """``text`` with its block between the markers replaced by ``block``."""
-    a, b = text.index(START), text.index(END) + len(END)
+def _below_floor(row: Row, floor: Row | None) -> bool:
+    if floor is None:
+        return False
+    d = paired_difference(row, floor)
+    return d is not None and not d.hi < 0
+
+
+def findings(results: Path = RESULTS) -> str:
+    """The findings block: one bullet per current task with records, every figure a record's."""
+    records, _ = read_records(results)
+    boards = [b for b in ordered(group_rows(records)) if not deprecation(b.task)]
+    lines = [FINDINGS_START, ""]
+    for b in boards:
+        ok = [r for r in b.rows if np.isfinite(r.value("sum")[0])]
+        floors = [r for r in ok if r.floor]
+        floor = min(floors, key=lambda r: r.value("sum")[0]) if floors else None
+        refs = [r for r in ok if r.reference and not r.untuned]
+        ref = refs[0] if refs else None
+        subs = sorted((r for r in ok if r.submission), key=lambda r: r.value("sum")[0])
+        controls = [r for r in ok if r.control]
+        parts = []
+        if subs:
+            best = subs[0]
+            parts.append(f"best submission {best.label} {fmt_sig(best.value('sum')[0])}"
+                         + (f" ({fmt_sig(best.value('sum')[0] / ref.value('sum')[0])} x the reference's "
+                            f"{fmt_sig(ref.value('sum')[0])})" if ref is not None else ""))
+        if ref is not None and floor is not None:
+            parts.append(f"the better floor ({floor.label}) {fmt_sig(floor.value('sum')[0])}, "
+                         f"{fmt_sig(floor.value('sum')[0] / ref.value('sum')[0])} x the reference")
+        for c in controls:
+            parts.append(f"{c.label} {fmt_sig(c.value('sum')[0])}")
+        below = [r.label for r in subs if _below_floor(r, floor)]
+        if below:
+            parts.append("not better than the floor: " + ", ".join(below))
+        lines.append(f"- **{b.task}**: " + "; ".join(parts) + ".")
+    return "\n".join(lines + ["", FINDINGS_END])
+
+
+def replaced(text: str, block: str, start: str = START, end: str = END) -> str:
+    """``text`` with its block between the markers ``start`` and ``end`` replaced by ``block``."""
+    a, b = text.index(start), text.index(end) + len(end)
     return text[:a] + block + text[b:]
 
 
@@ -85,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="compare instead of writing")
     args = ap.parse_args(argv)
     text = README.read_text(encoding="utf-8")
-    new = replaced(text, summary())
+    new = replaced(replaced(text, summary()), findings(), FINDINGS_START, FINDINGS_END)
     if args.check:
         print(f"{README}: {'current' if new == text else 'out of date: run python docs/readme_tables.py'}")
         return 0 if new == text else 1

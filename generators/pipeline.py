@@ -245,8 +245,11 @@ def _generate_locked(cfg: GenerationConfig, config: dict[str, Any], out: Path, w
 
     try:
         check_test_windows(meta, work, window_spec(config), cfg.task.seed)
-    except DataError:
+    except DataError as exc:
         shutil.rmtree(work, ignore_errors=True)   # its scenes cannot make this task: nothing is left
+        if cfg.sensor == "gps" and cfg.gps.phone_share < 1.0:   # the likeliest key to blame, named
+            raise DataError(f"noise.gps.phone_share: {cfg.gps.phone_share:g} of the pedestrians with a phone "
+                            f"(targets and context agents need one) leaves no window: {exc}") from None
         raise
     digest = write_dataset_streaming(out, meta, parts, overwrite=overwrite)
     shutil.rmtree(work, ignore_errors=True)

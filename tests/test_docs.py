@@ -104,6 +104,23 @@ def test_readmes_leaderboard_summary_is_the_records() -> None:
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+def test_readmes_leaderboard_section_quotes_no_figure_outside_the_generated_blocks() -> None:
+    """Every board figure README quotes comes from the records (issue 24: the prose had quoted
+    OOSTraj 87.56 / 99.75 / 13.62 where the board said 65.2 / 80.4 / 13.1): outside the blocks
+    ``docs/readme_tables.py`` writes, the leaderboard section holds no decimal figure."""
+    import re
+
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## The leaderboard"):]
+    section = section[:section.index("\n## ", 1)]
+    for start, end in (("<!-- summary:start", "<!-- summary:end -->"), ("<!-- findings:start", "<!-- findings:end -->")):
+        assert start in section and end in section, f"README's leaderboard section lacks its {start} block"
+        a, b = section.index(start), section.index(end) + len(end)
+        section = section[:a] + section[b:]
+    figures = re.findall(r"(?<![\w.])\d+\.\d+(?![\w.])", section)
+    assert not figures, f"README's leaderboard section quotes figures no record gives: {figures}"
+
+
 def test_readmes_submission_example_runs_through_the_harness(tiny_dataset: Path, tmp_path: Path,
                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """The model class README shows is a working submission, as written."""

@@ -23,11 +23,14 @@ INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower
          "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps); ADE/FDE are "
          "box-centre distances in pixels; minADE-6/minFDE-6 the best of at most 6 modes, the miss rate "
          "the share of windows whose every mode ends over 64 px off. Brackets: 95% scene-level bootstrap "
-         "interval (one seed) or min..max over seeds (several); three significant digits. Floors (MeanBox, "
+         "interval (one seed); for several seeds SUM's two-level (scenes and seeds) bootstrap interval, the other "
+         "metrics' min..max over seeds; three significant digits. Floors (MeanBox, "
          "ContextMean, NearestContext) ignore the target's sensor track, or read it only to pick the context "
          "agent nearest the target; a submission that does not beat the better floor "
          "is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of "
-         "the SUM difference), one whose per-window protocol was not checked with a footnote symbol. "
+         "the SUM difference), one whose fit read the training cameras ◎, one a fit of which the wall-clock "
+         "safety stopped ⏱, one whose seeds come from different commits ⚑, one whose per-window protocol "
+         "was not checked with a footnote symbol. "
          "Each task's full metrics (the SUM distribution: its median window, the worst 1%'s share; "
          "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
 

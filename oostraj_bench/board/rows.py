@@ -3,7 +3,8 @@ model, config), with the values and cells each column shows.
 
 Rows are sorted by SUM (the paper's headline); the best value of each column is in bold. Every
 figure is ``mean [lo, hi]`` with its 95% scene-level bootstrap interval; where a model has records
-for several seeds, the mean over seeds is shown with the spread (min..max) instead. Beside SUM:
+for several seeds, the mean over seeds is shown, SUM with its two-level (scenes and seeds)
+bootstrap interval, the other metrics with their spread (min..max). Beside SUM:
 the median window SUM and the share of SUM held by the worst 1% of windows. The floors
 (:data:`FLOOR_MODELS`, predictions that ignore the target's sensor track) are reference rows; the
 marks a submission row gets are :mod:`oostraj_bench.board.marks`'.
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oostraj_bench.board.formatting import fmt_interval, fmt_sig
+from oostraj_bench.evaluation.bootstrap import two_level_bootstrap
 from oostraj_bench.evaluation.results import ResultRecord
 from oostraj_bench.evaluation.protocol import MAX_MODES
 from oostraj_bench.evaluation.scoring import HIGHER_IS_BETTER
@@ -88,7 +90,9 @@ class Row:
         self.label = self.label or self.name
 
     def value(self, metric: str) -> tuple[float, float, float]:
-        """(mean, lo, hi): the interval for one seed, the min..max over seeds for several."""
+        """(mean, lo, hi): the interval for one seed; for several, SUM's two-level (scenes and
+        seeds) bootstrap interval where every record has its per-scene sums
+        (:func:`~oostraj_bench.evaluation.bootstrap.two_level_bootstrap`), else the min..max over seeds."""
         ms = [r.score.metrics.get(metric) for r in self.records]
         ms = [m for m in ms if m is not None]
         if not ms:
@@ -96,7 +100,26 @@ class Row:
         if len(ms) == 1:
             return ms[0].mean, ms[0].lo, ms[0].hi
         means = np.array([m.mean for m in ms])
+        if metric == "sum":
+            two = self.two_level_sum()
+            if two is not None:
+                return float(means.mean()), two.lo, two.hi
         return float(means.mean()), float(means.min()), float(means.max())
+
+    def two_level_sum(self):
+        """SUM's two-level bootstrap over scenes and seeds (an :class:`Estimate`), or None where a
+        record lacks per-scene sums or the records disagree on the scenes."""
+        per = [r.score.per_scene for r in self.records]
+        if len(per) < 2 or any(not isinstance(p, dict) or not p for p in per):
+            return None
+        keys = sorted(per[0])
+        try:
+            if any(sorted(p) != keys or any(int(p[k][1]) != int(per[0][k][1]) for k in keys) for p in per):
+                return None
+            sums = np.array([[float(p[k][0]) for k in keys] for p in per])
+        except (TypeError, ValueError, IndexError):
+            return None
+        return two_level_bootstrap(sums, np.array([int(per[0][k][1]) for k in keys]), n_boot=1000, seed=0)
 
     @property
     def floor(self) -> bool:

@@ -136,3 +136,37 @@ def paired_cluster_bootstrap(
     a = (1.0 - level) / 2.0
     lo, hi = (np.quantile(col, [a, 1 - a]) if col.size else (np.nan, np.nan))
     return Estimate(float(mean), float(lo), float(hi), int(ca.sum()), int((ca > 0).sum()))
+
+
+def two_level_bootstrap(sums: np.ndarray, counts: np.ndarray, n_boot: int = 1000, seed: int = 0,
+                        level: float = 0.95) -> Estimate:
+    """The mean over seeds of a row's window mean, with a two-level bootstrap interval: each
+    resample draws the scenes with replacement (the same draw for every seed: the seeds score the
+    same windows) and the seeds with replacement, and averages the drawn seeds' window means over
+    the drawn scenes. It covers both where the test scenes happen to fall and how much a fit
+    varies with its seed (one seed: the scene bootstrap alone).
+
+    Args:
+        sums: (R, S) per-seed, per-scene sums of a per-window value (R seeds, S scenes).
+        counts: (S,) windows per scene (the same for every seed).
+        n_boot, seed, level: resamples, their seed, the interval's coverage.
+    """
+    if n_boot < 1:
+        raise ConfigError(f"n_boot {n_boot}: expected an integer >= 1 (bootstrap resamples)")
+    s = np.asarray(sums, dtype=np.float64)
+    c = np.asarray(counts, dtype=np.float64)
+    if s.ndim != 2 or c.shape != (s.shape[1],):
+        raise ValueError(f"two_level_bootstrap: expected sums (R, S) and counts (S,), got {s.shape} and {c.shape}")
+    R, S = s.shape
+    if R == 0 or S == 0 or c.sum() <= 0:
+        return Estimate(float("nan"), float("nan"), float("nan"), int(c.sum()), 0)
+    w = resample_weights(S, n_boot, seed)                                   # (n_boot, S) scene draws
+    seeds = resample_weights(R, n_boot, seed + 1) / R                      # (n_boot, R) seed weights
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per_seed = (w @ s.T) / (w @ c)[:, None]                             # (n_boot, R)
+        boot = (per_seed * seeds).sum(axis=1)
+    mean = float(np.mean(s.sum(axis=1) / c.sum()))
+    col = boot[np.isfinite(boot)]
+    a = (1.0 - level) / 2.0
+    lo, hi = (np.quantile(col, [a, 1 - a]) if col.size else (np.nan, np.nan))
+    return Estimate(mean, float(lo), float(hi), int(c.sum()), int((c > 0).sum()))

@@ -150,3 +150,21 @@ def test_the_run_seed_never_moves_the_intervals_and_old_records_say_theirs(tmp_p
     del raw["extra"]["bootstrap_seed"]
     path.write_text(json.dumps(raw))
     assert read_record(path).bootstrap_seed == 3
+
+
+def test_the_two_level_interval_covers_the_seeds_and_the_scenes() -> None:
+    from oostraj_bench.evaluation.bootstrap import two_level_bootstrap
+
+    counts = np.full(20, 10.0)
+    scene = np.random.default_rng(0).uniform(1.0, 3.0, 20)
+    same = np.tile(scene * 10.0, (3, 1))                         # three seeds that agree
+    apart = same * np.array([[0.5], [1.0], [1.5]])              # three that do not
+    one = two_level_bootstrap(same, counts, n_boot=2000)
+    two = two_level_bootstrap(apart, counts, n_boot=2000)
+    assert one.mean == pytest.approx(scene.mean()) == pytest.approx(two.mean)
+    assert one.lo < one.mean < one.hi                              # the scenes' spread alone
+    assert two.hi - two.lo > 2 * (one.hi - one.lo)                # plus the seeds'
+    flat = two_level_bootstrap(np.full((3, 20), 20.0), counts)
+    assert flat.lo == flat.hi == flat.mean == 2.0                  # nothing varies: no width
+    with pytest.raises(ValueError, match="expected sums"):
+        two_level_bootstrap(np.ones(20), counts)

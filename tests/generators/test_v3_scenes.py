@@ -244,3 +244,15 @@ def test_the_drawn_task_carries_its_maps_and_rigs_into_every_scene() -> None:
     for d in cfg.scenes:
         assert d.rig is not None and d.network is not None and d.map_index >= 0
         assert dataclasses.replace(cfg.scene, **d.network).maps == 0
+
+
+def test_a_phone_share_that_leaves_no_window_is_refused_naming_the_key(tmp_path: Path) -> None:
+    from oostraj_bench.infra.errors import DataError
+
+    config = copy.deepcopy(TINY_CONFIG)
+    config["task"].update(name="tiny-no-phones", n_scenes=3)
+    config["sumo"]["vehicle_period_s"] = 3600.0                  # (almost) no vehicles: pedestrians only
+    config["noise"]["gps"]["phone_share"] = 0.001
+    with pytest.raises(DataError, match=r"^noise\.gps\.phone_share: 0\.001 of the pedestrians with a phone"):
+        generate(config, tmp_path / "out", workers=1, progress=False)
+    assert not (tmp_path / "out").exists()

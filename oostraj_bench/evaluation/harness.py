@@ -25,8 +25,8 @@ from oostraj_bench.infra.names import canonical_model
 from oostraj_bench.evaluation.protocol import validate_prediction
 from oostraj_bench.evaluation.controls import CONTROL_SUFFIX, apply_control, check_control
 from oostraj_bench.evaluation.examples import example_payload
-from oostraj_bench.evaluation.reference import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, motions, process_noise,
-                                                reference_predict)
+from oostraj_bench.evaluation.reference import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, choose_reference,
+                                                motions, process_noise, reference_predict)
 from oostraj_bench.evaluation.submission import read_predictions
 from oostraj_bench.evaluation.results import ResultRecord, write_record
 from oostraj_bench.evaluation.scoring import score
@@ -123,7 +123,8 @@ def score_predictions(task: TaskData, path: str | Path, name: str | None = None,
 
 def evaluate_reference(task: TaskData, seed: int = 0, n_boot: int = 1000, bootstrap_seed: int | None = None) -> ResultRecord:
     """The true-camera reference (:mod:`oostraj_bench.evaluation.reference`) on ``task``: true camera, tuned
-    smoother, motion model per agent type chosen on the training split (a reference, not a bound)."""
+    smoother (the process noise of the training tracks, scaled), motion model per agent type, the
+    scale and the motion chosen on the val split (:func:`choose_reference`; a reference, not a bound)."""
     if task.test.truth.camera_P is None or task.train.truth.camera_P is None:
         raise DataError(f"task {task.task!r}: the true-camera reference needs the true camera, and this dataset has none")
     given = task.dataset.meta.extra.get("reference")  # real data: parameters given, nothing to tune them on
@@ -132,15 +133,20 @@ def evaluate_reference(task: TaskData, seed: int = 0, n_boot: int = 1000, bootst
     if given:
         types = sorted(set(task.train.inputs.target_type.tolist()) | set(task.test.inputs.target_type.tolist()))
         q = {kind: float(given["process_noise"]) for kind in types}
-    else:
-        q = process_noise(task.train, task.test.inputs.dt)
-    choice = choose_motion(task.train, gps, q)
+        choice = choose_motion(task.train, gps, q)
+        motion, family = motions(choice), {kind: c.as_dict() for kind, c in choice.items()}
+    else:   # the family: each type's smoother scale and motion, chosen on val
+        q0 = process_noise(task.train, task.test.inputs.dt)
+        chosen = choose_reference(task.train, task.val, gps, q0)
+        q = {kind: q0[kind] * chosen[kind].q_scale if kind in chosen else q0[kind] for kind in q0}
+        motion = {kind: c.choice.motion for kind, c in chosen.items()}
+        family = {kind: c.as_dict() for kind, c in chosen.items()}
     w1, c1 = time.perf_counter(), time.process_time()
-    pred = validate_prediction(reference_predict(task.test.inputs, task.test.truth, gps, q, motions(choice)),
+    pred = validate_prediction(reference_predict(task.test.inputs, task.test.truth, gps, q, motion),
                                task.test.inputs, "reference")
     timing = {"fit_wall_s": w1 - w0, "fit_cpu_s": c1 - c0, "predict_wall_s": time.perf_counter() - w1,
               "predict_cpu_s": time.process_time() - c1}
-    config = {"process_noise": q, "motion": {kind: c.as_dict() for kind, c in choice.items()}}
+    config = {"process_noise": q, "motion": family}
     if given:
         config["parameters"] = (f"GPS noise and process noise from {given['from']}, not tuned: a real dataset "
                                 "has no world truth to tune them on")

@@ -190,11 +190,12 @@ def _kept_finite(box: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
 def smooth_tracks(inputs: Inputs, gps: GpsNoiseConfig, q: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """The RTS-smoothed sensor tracks (B, T_obs, 2) m and their last filtered velocity (B, 2) m/s.
 
-    ``gps`` is the task's GPS noise config (its ``sigma_white_m``, ``sigma_bias_m``, ``rate_hz``);
-    ``q`` the process noise per agent type (:func:`process_noise`; 1.0 for a type not in it).
+    ``gps`` is the task's GPS noise config (its ``sigma_white_m``, ``sigma_bias_m``,
+    ``shared_sigma_m``, ``rate_hz``); ``q`` the process noise per agent type (:func:`process_noise`;
+    1.0 for a type not in it).
     """
     dt = inputs.dt
-    r = float(gps.sigma_white_m) ** 2 + float(gps.sigma_bias_m) ** 2
+    r = float(gps.sigma_white_m) ** 2 + float(gps.sigma_bias_m) ** 2 + float(gps.shared_sigma_m) ** 2
     every = max(1, int(round(1.0 / (float(gps.rate_hz) * dt))))
     return smooth_by_type(inputs.target_sensor.astype(np.float64), inputs.target_type, dt, every, r, q)
 
@@ -295,6 +296,43 @@ def choose_motion(train: WindowSet, gps: GpsNoiseConfig, q: dict[str, float],
         out[kind] = MotionChoice(candidates[best], float(mean[best]), int(sel.sum()),
                                  {_candidate_key(m): float(v) for m, v in zip(candidates, mean)})
     return out
+
+
+#: The smoother's process-noise scales the reference tries per agent type, each with every motion
+#: candidate (a smoother that trusts the GPS more or less than the training tracks' own motion says).
+Q_SCALES = (0.25, 1.0, 4.0)
+
+
+@dataclass(frozen=True)
+class ReferenceChoice:
+    """The reference's family member for one agent type: a process-noise scale and a motion,
+    chosen by the lowest mean SUM on ``split`` (``choice.train_sum`` is that split's SUM)."""
+
+    q_scale: float
+    choice: MotionChoice
+    split: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**self.choice.motion.as_dict(), "q_scale": self.q_scale, "chosen_on": self.split,
+                f"{self.split}_sum": self.choice.train_sum, "n_windows": self.choice.n_windows,
+                "candidates": dict(self.choice.sums)}
+
+
+def choose_reference(train: WindowSet, val: WindowSet | None, gps: GpsNoiseConfig, q: dict[str, float],
+                     scales: tuple[float, ...] = Q_SCALES) -> dict[str, ReferenceChoice]:
+    """Per agent type (and :data:`ANY_TYPE`), the process-noise scale of ``scales`` and the motion
+    candidate with the reference's lowest mean SUM on the val split through its true cameras
+    (the training split where there is no val split with cameras); ties to the first scale and
+    the simpler candidate."""
+    on_val = val is not None and len(val) > 0 and val.truth.camera_P is not None
+    pick, split = (val, "val") if on_val else (train, "train")
+    best: dict[str, ReferenceChoice] = {}
+    for scale in scales:
+        chosen = choose_motion(pick, gps, {kind: v * scale for kind, v in q.items()})
+        for kind, c in chosen.items():
+            if kind not in best or c.train_sum < best[kind].choice.train_sum:
+                best[kind] = ReferenceChoice(float(scale), c, split)
+    return best
 
 
 def motions(choice: dict[str, MotionChoice]) -> dict[str, Motion]:

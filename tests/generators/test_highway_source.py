@@ -283,3 +283,14 @@ def _parked(out):
     rec.x = np.where(own, 0.0, rec.x)
     rec.y = np.where(own, 0.0, rec.y)
     return rec, ego
+
+
+def test_the_v3_ego_starts_in_a_lane_of_its_scene_and_may_change_lanes() -> None:
+    """synth-highway-ego-v3's road (``ego_lane = -1``, lane changes on): the lane the ego starts in
+    is drawn per scene, not always lane 2 (v2's constant camera offset across the road)."""
+    cfg = dataclasses.replace(BASE, duration_s=1.0, ego_lane=-1, ego_lane_change=True)
+    lanes = set()
+    for seed in range(6):
+        rec, ego = record_highway(cfg, seed)
+        lanes.add(int(round(_per_agent(rec, rec.y)[ego][0] / 4.0)))
+    assert len(lanes) >= 2, lanes

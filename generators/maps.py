@@ -51,6 +51,9 @@ class MapDraw:
     net_seed: int
     junctions: np.ndarray
     streets: np.ndarray
+    #: The map's departure periods (s), where ``[sumo] map_scale_demand`` scales them to its
+    #: streets' length; None: the config's.
+    periods: tuple[float, float] | None = None
 
     @property
     def map_id(self) -> str:
@@ -59,15 +62,33 @@ class MapDraw:
 
     def overrides(self) -> dict[str, Any]:
         """The ``[sumo]`` keys a scene on this map runs with (its network, and no maps of its own)."""
-        return {"grid_number": self.nx, "grid_y_number": self.ny, "grid_length": self.lx, "grid_y_length": self.ly,
-                "irregular": self.irregular, "net_seed": self.net_seed, "maps": 0, "map_grid_number": (),
-                "map_grid_length": (), "map_irregular": 0.0, "map_split": ()}
+        out = {"grid_number": self.nx, "grid_y_number": self.ny, "grid_length": self.lx, "grid_y_length": self.ly,
+               "irregular": self.irregular, "net_seed": self.net_seed, "maps": 0, "map_grid_number": (),
+               "map_grid_length": (), "map_irregular": 0.0, "map_split": (), "map_scale_demand": False}
+        if self.periods is not None:
+            out["pedestrian_period_s"], out["vehicle_period_s"] = self.periods
+        return out
 
     def summary(self, scenes: list[str]) -> dict[str, Any]:
         """What ``dataset.json`` (``extra.maps``) keeps of the map: its split, kind, size and scenes."""
-        return {"split": self.split, "kind": "irregular" if self.irregular else "grid",
-                "junctions": int(len(self.junctions)), "grid": [self.nx, self.ny],
-                "spacing_m": [round(self.lx, 3), round(self.ly, 3)], "streets": int(len(self.streets)), "scenes": scenes}
+        out = {"split": self.split, "kind": "irregular" if self.irregular else "grid",
+               "junctions": int(len(self.junctions)), "grid": [self.nx, self.ny],
+               "spacing_m": [round(self.lx, 3), round(self.ly, 3)], "streets": int(len(self.streets)), "scenes": scenes}
+        if self.periods is not None:
+            out["street_m"] = round(street_length(self.streets), 1)
+            out["periods_s"] = [round(v, 4) for v in self.periods]
+        return out
+
+
+def street_length(streets: np.ndarray) -> float:
+    """The total length (m) of streets (S, 2, 2)."""
+    return float(np.hypot(*(streets[:, 1] - streets[:, 0]).T).sum()) if len(streets) else 0.0
+
+
+def nominal_street_length(sumo) -> float:
+    """The streets' length (m) of a config's own square grid: ``2 n (n - 1)`` streets of ``grid_length``."""
+    n = int(sumo.grid_number)
+    return 2.0 * n * (n - 1) * float(sumo.grid_length)
 
 
 def map_counts(n_maps: int, fractions: tuple[float, ...]) -> dict[str, int]:
@@ -106,7 +127,11 @@ def _draw_one(sumo, index: int, split: str, rng: np.random.Generator) -> MapDraw
     if len(streets) == 0:
         raise ConfigError(f"sumo.map_grid_number: map {draw.map_id} ({'irregular' if irregular else 'grid'}, "
                           f"{nx} x {ny}) has no street between two junctions")
-    return dataclasses.replace(draw, junctions=junctions, streets=streets)
+    periods = None
+    if sumo.map_scale_demand:
+        ratio = street_length(streets) / nominal_street_length(sumo)
+        periods = (round(sumo.pedestrian_period_s / ratio, 4), round(sumo.vehicle_period_s / ratio, 4))
+    return dataclasses.replace(draw, junctions=junctions, streets=streets, periods=periods)
 
 
 def draw_maps(sumo, task_seed: int, scene_splits: dict[str, list[int]],

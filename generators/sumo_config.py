@@ -98,6 +98,10 @@ class SumoGridConfig:
             with probability ``map_irregular``, and belongs to one split: ``map_split`` gives the
             fractions of the maps for train, val and test, so that no val or test scene is on a
             network a training scene uses (:mod:`generators.maps`).
+        map_scale_demand: give every map the config network's density of agents per metre of
+            street: its ``pedestrian_period_s`` and ``vehicle_period_s`` divided by the ratio of its
+            streets' length to that of the config's own ``grid_number`` x ``grid_number`` grid (a
+            large irregular network otherwise gets as many agents as a small grid, too few to see).
 
     Every check raises a one-line ConfigError naming ``sumo.<key>`` (:func:`require`).
     """
@@ -122,6 +126,7 @@ class SumoGridConfig:
     map_grid_length: tuple[float, ...] = ()
     map_irregular: float = 0.0
     map_split: tuple[float, ...] = ()
+    map_scale_demand: bool = False
 
     def __post_init__(self) -> None:
         w = "sumo"
@@ -169,10 +174,13 @@ class SumoGridConfig:
         w = "sumo"
         require(is_int(self.maps) and 0 <= self.maps <= 1000, f"{w}.maps", "an integer in [0, 1000] (0: one network)",
                 self.maps)
+        require(isinstance(self.map_scale_demand, (bool, np.bool_)), f"{w}.map_scale_demand", "true or false",
+                self.map_scale_demand)
         if self.maps == 0:
-            require(not (self.map_grid_number or self.map_grid_length or self.map_split or self.map_irregular),
-                    f"{w}.maps", "an integer >= 3 where map_grid_number, map_grid_length, map_irregular or map_split "
-                    "is set", self.maps)
+            require(not (self.map_grid_number or self.map_grid_length or self.map_split or self.map_irregular
+                         or self.map_scale_demand),
+                    f"{w}.maps", "an integer >= 3 where map_grid_number, map_grid_length, map_irregular, map_split or "
+                    "map_scale_demand is set", self.maps)
             return
         require(self.maps >= 3, f"{w}.maps", "0 or an integer >= 3 (a map for each split at least)", self.maps)
         n = tuple(self.map_grid_number)

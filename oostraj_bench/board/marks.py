@@ -26,6 +26,8 @@ BELOW_FLOOR, TIED = "▼", "≈"
 #: A submission whose fit read the training windows' true cameras; one a fit of which the
 #: wall-clock safety stopped; one whose seeds were fitted by different commits.
 TRAINING_CAMERAS, CAPPED, MIXED_COMMITS = "◎", "⏱", "⚑"
+#: A submission significantly below the true-camera reference (a reference, not a bound).
+BEATS_REFERENCE = "★"
 
 
 def paired_difference(a: Row, b: Row) -> Estimate | None:
@@ -68,6 +70,8 @@ def row_marks(rows: list[Row]) -> Marks:
     notes: list[str] = []
     floors = [r for r in rows if r.floor and r.scene_sums() is not None and np.isfinite(r.value("sum")[0])]
     best_floor = min(floors, key=lambda r: r.value("sum")[0]) if floors else None
+    refs = [r for r in rows if r.reference and not r.untuned and r.scene_sums() is not None]
+    reference = refs[0] if refs else None
     reasons: dict[str, str] = {}
     above: Row | None = None
     used_floor = used_tie = False
@@ -87,6 +91,12 @@ def row_marks(rows: list[Row]) -> Marks:
                 symbols[i].append(TIED)
                 tips[i].append(f"SUM minus {above.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
                 used_tie = True
+        if reference is not None:
+            d = paired_difference(row, reference)
+            if d is not None and d.hi < 0:
+                symbols[i].append(BEATS_REFERENCE)
+                tips[i].append(f"SUM minus the reference: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
+                used_flags.add(BEATS_REFERENCE)
         for flag, sym, tip in ((row.reads_training_cameras, TRAINING_CAMERAS, "fit read the training cameras"),
                                (row.capped, CAPPED, "a fit stopped by the wall-clock safety"),
                                (len(row.commits) > 1, MIXED_COMMITS, f"seeds from {len(row.commits)} commits")):
@@ -109,7 +119,9 @@ def row_marks(rows: list[Row]) -> Marks:
     if used_tie:
         notes.append(f"{TIED} within the noise of the submission above it: the {pct} paired scene-bootstrap "
                      "interval of the SUM difference contains 0.")
-    for sym, note in ((TRAINING_CAMERAS, "its fit read the training windows' true cameras (the rig), as the "
+    for sym, note in ((BEATS_REFERENCE, "below the true-camera reference: the 95% paired scene-bootstrap interval of "
+                       "the SUM difference is entirely below 0 (the reference is not a bound)"),
+                      (TRAINING_CAMERAS, "its fit read the training windows' true cameras (the rig), as the "
                        "reference is told the test ones: a model that may not is not given them"),
                       (CAPPED, "a fit was stopped by the wall-clock safety, not by its epochs or early stopping: "
                        "under-trained"),

@@ -98,3 +98,20 @@ def test_a_plan_entry_runs_under_a_control_named_like_its_records(tmp_path: Path
         parse_plan({**raw, "model": [raw["model"][0], {**raw["model"][1], "name": "RigPose shuffled"}]})
     with pytest.raises(ConfigError, match=r"model\[1\]: control: expected one of"):
         parse_plan({**raw, "model": [raw["model"][0], {**raw["model"][1], "control": "nope"}]})
+
+
+def test_a_submission_below_the_reference_is_marked(task) -> None:
+    from oostraj_bench.board.marks import BEATS_REFERENCE
+    from oostraj_bench.evaluation.harness import evaluate_reference
+
+    ref = evaluate_reference(task, n_boot=10)
+    floor = evaluate(task, "baselines.constant:MeanBox", n_boot=10)
+    sub = dataclasses.replace(floor, name="Copy", model="tests.copy:Copy")          # the floor, as a submission
+    boards = group_rows([ref, sub])
+    rows = boards[0].rows
+    assert BEATS_REFERENCE not in [s for syms in row_marks(rows).symbols for s in syms]
+    scaled = dataclasses.replace(sub, score=dataclasses.replace(sub.score, per_scene={
+        k: [v[0] * 1e-6, v[1]] for k, v in sub.score.per_scene.items()}))
+    marks = row_marks(group_rows([ref, scaled])[0].rows)
+    assert any(BEATS_REFERENCE in syms for syms in marks.symbols)
+    assert any(n.startswith(f"{BEATS_REFERENCE} below the true-camera reference") for n in marks.notes)

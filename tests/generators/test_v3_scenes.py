@@ -256,3 +256,23 @@ def test_a_phone_share_that_leaves_no_window_is_refused_naming_the_key(tmp_path:
     with pytest.raises(DataError, match=r"^noise\.gps\.phone_share: 0\.001 of the pedestrians with a phone"):
         generate(config, tmp_path / "out", workers=1, progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_scaled_demand_gives_every_map_the_agents_per_metre_of_street_of_its_config() -> None:
+    from oostraj_bench.generators.maps import nominal_street_length, street_length
+
+    sumo = SumoGridConfig(maps=3, map_grid_number=(2, 4), map_grid_length=(60.0, 130.0), map_irregular=0.5,
+                          map_split=(0.34, 0.33, 0.33), map_scale_demand=True, pedestrian_period_s=1.2,
+                          vehicle_period_s=2.0)
+    maps, _ = draw_maps(sumo, 5, {"train": [0], "val": [1], "test": [2]})
+    assert nominal_street_length(sumo) == 2 * 3 * 2 * 100.0
+    for m in maps:
+        ratio = street_length(m.streets) / nominal_street_length(sumo)
+        assert m.periods == pytest.approx((1.2 / ratio, 2.0 / ratio), abs=1e-4)
+        over = m.overrides()
+        assert (over["pedestrian_period_s"], over["vehicle_period_s"]) == m.periods
+        assert "street_m" in m.summary([])
+    plain, _ = draw_maps(dataclasses.replace(sumo, map_scale_demand=False), 5, {"train": [0], "val": [1], "test": [2]})
+    assert all(m.periods is None and "pedestrian_period_s" not in m.overrides() for m in plain)
+    with pytest.raises(ConfigError, match=r"^sumo\.maps: .*map_scale_demand"):
+        SumoGridConfig(map_scale_demand=True)

@@ -332,7 +332,8 @@ def test_the_inputs_file_round_trips_every_field_optional_arrays_included(calib_
     rng = np.random.default_rng(0)
     ego = dataclasses.replace(base, ego_sensor=rng.normal(size=(B, T, 2)).astype(np.float32),
                               ego_odometry=rng.normal(size=(B, T, 2)).astype(np.float32),
-                              ego_plan=rng.normal(size=(B, Tp, 2)).astype(np.float32))
+                              ego_plan=rng.normal(size=(B, Tp, 2)).astype(np.float32),
+                              camera_K=np.tile(np.eye(3, dtype=np.float32), (B, 1, 1)))
     bare = dataclasses.replace(base, calib_sensor=None, calib_box=None, calib_mask=None)
     for k, inputs in enumerate((base, ego, bare)):
         f = export_inputs(inputs, h, tmp_path / f"in{k}.npz", split="test")
@@ -340,7 +341,7 @@ def test_the_inputs_file_round_trips_every_field_optional_arrays_included(calib_
             assert int(z["format_version"]) == INPUTS_FORMAT_VERSION and str(z["task_hash"]) == h
             absent = {fl.name for fl in dataclasses.fields(inputs) if getattr(inputs, fl.name) is None}
             assert not absent & set(z.files) and absent <= {"calib_sensor", "calib_box", "calib_mask",
-                                                            "ego_sensor", "ego_odometry", "ego_plan"}
+                                                            "ego_sensor", "ego_odometry", "ego_plan", "camera_K"}
         back, digest = load_inputs(f)
         assert digest == h
         for fl in dataclasses.fields(inputs):

@@ -132,7 +132,7 @@ def _cat(a, b):
     return np.concatenate([a, b]) if isinstance(a, np.ndarray) and a.ndim >= 1 else a
 
 
-def test_the_choice_is_made_from_train_only(synth) -> None:
+def test_the_choice_is_made_from_train_and_val_only(synth) -> None:
     from oostraj_bench.evaluation.harness import evaluate_reference
     from oostraj_bench.evaluation.task_data import TaskData
 
@@ -148,9 +148,11 @@ def test_the_choice_is_made_from_train_only(synth) -> None:
         again = evaluate_reference(TaskData("synthetic-test", ds, train, train, replace(test, truth=other.truth)), n_boot=10)
         assert again.config == rec.config
         assert again.score.metrics["sum"].mean != rec.score.metrics["sum"].mean
-    # And the training truth does decide it.
-    moved = evaluate_reference(TaskData("synthetic-test", ds, _hand_windows(base, "walk"), train, test), n_boot=10)
+    # And the training and val truth do decide it (the process noise from train, the choice on val).
+    walk = _hand_windows(base, "walk")
+    moved = evaluate_reference(TaskData("synthetic-test", ds, walk, walk, test), n_boot=10)
     assert moved.config["motion"]["pedestrian"]["model"] == "velocity"
+    assert moved.config["motion"]["pedestrian"]["chosen_on"] == "val"
     assert moved.score.metrics["sum"].mean < 0.2 * rec.score.metrics["sum"].mean
 
 

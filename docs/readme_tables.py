@@ -111,7 +111,7 @@ def findings(results: Path = RESULTS) -> str:
             parts.append(f"{c.label} {fmt_sig(c.value('sum')[0])}")
         below = [r.label for r in subs if _below_floor(r, floor)]
         if below:
-            parts.append("not better than the floor: " + ", ".join(below))
+            parts.append("not significantly better than the better floor (▼): " + ", ".join(below))
         lines.append(f"- **{b.task}**: " + "; ".join(parts) + ".")
     return "\n".join(lines + ["", FINDINGS_END])
 

@@ -232,17 +232,20 @@ def test_the_board_still_renders_the_published_records() -> None:
     sections = {sec.split("\n", 1)[0].strip(): sec for sec in md.split("\n## ")[1:]}
     # current tasks in the registry's order (the static task first, the degenerate highway last),
     # every deprecated one after them, folded in the page
+    from oostraj_bench.evaluation.catalogue import default_registry
+
+    reg = default_registry()
     order = [t for t in sections if t.startswith("synth-")]
-    current = ["synth-urban-static-v2", "synth-urban-static-fixed-v2", "synth-urban-masked-v2",
-               "synth-urban-static-calib-v2", "synth-urban-ego-v2", "synth-highway-ego-v2"]
+    current = [t for t in reg.registration_order() if not reg.get(t).deprecated and t in sections]
     n = len(current)
-    assert order[:n] == current and all(t.endswith("-v1") for t in order[n:])
+    assert n >= 3 and all(t.endswith("-v3") for t in current)
+    assert order[:n] == current and all(t.endswith(("-v1", "-v2")) for t in order[n:])
     folded = html.split("<section id='deprecated'>", 1)[1]
     assert all(f"<section class='task' id='{t}'>" in folded for t in order[n:])
     assert not any(f"<section class='task' id='{t}'>" in folded for t in order[:n])
     # the overview: a column per current task, no deprecated task
     overview = sections["Overview"]
-    assert all(f"[{t}](#{t})" in overview for t in current) and "-v1" not in overview
+    assert all(f"[{t}](#{t})" in overview for t in current) and "-v1" not in overview and "-v2" not in overview
     # v1 records predate the distribution and the per-scene sums: n/a, and no floor or tie marks
     v1 = sections["synth-urban-static-v1"]
     assert "| n/a | n/a |" in v1 and BELOW_FLOOR not in v1 and "**Deprecated**" in v1
@@ -252,7 +255,7 @@ def test_the_board_still_renders_the_published_records() -> None:
     oostraj = _line(v2, "OOSTraj", "full")
     cells = [c.strip() for c in oostraj.split("|")]
     below = [ln.split("|")[1].split("<code>")[0].strip() for ln in _table(v2, "main")[2:] if BELOW_FLOOR in ln]
-    assert below and "**Deprecated**" not in v2
+    assert below and "**Deprecated**" in v2
     assert all(BELOW_FLOOR in _line(v2, name, "full").split("|")[1] for name in below)
     assert cells[4] != "n/a" and cells[5] != "n/a"          # SUM median, worst-1% share
     # a record with 6 modes (RigPose) brings the multi-modal columns; single-mode rows have none

@@ -69,9 +69,9 @@ def test_every_task_has_a_summary_and_synthetic_and_real_tasks_are_told_apart() 
 
 def test_getting_an_unknown_task_is_one_line_naming_it_and_the_known_ones() -> None:
     with pytest.raises(TaskError) as exc:
-        REGISTRY.get("synth-urban-static-v3")
+        REGISTRY.get("synth-urban-static-v9")
     msg = one_line(exc)
-    assert "unknown task 'synth-urban-static-v3'" in msg and "oostraj tasks" in msg
+    assert "unknown task 'synth-urban-static-v9'" in msg and "oostraj tasks" in msg
     assert MINI in msg and "vifi-paper" in msg
     with pytest.raises(TaskError, match="unknown task 'b'") as exc:
         Registry((TaskSpec("a", "s", "/a.toml"),)).get("b")

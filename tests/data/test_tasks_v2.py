@@ -33,14 +33,17 @@ def test_v1_tasks_are_deprecated_with_the_reason_and_shown_so(capsys) -> None:
         assert "v1: test windows overlap" in reg.get(tid).deprecated, tid
     assert "test cameras may equal training cameras" in reg.get("synth-urban-static-v1").deprecated
     assert reg.get("synth-urban-static-v1").deprecated == V1_DEPRECATED
-    for tid in V2 + tuple(f"{t}-mini" for t in V2) + ("vifi-paper", "jrdb-clean"):
+    for tid in V2 + tuple(f"{t}-mini" for t in V2):   # v2: deprecated by issue 24, with its reasons
+        assert reg.get(tid).deprecated.startswith("v2: one map shared by train and test"), tid
+    for tid in tuple(t.replace("-v2", "-v3") for t in V2) + ("vifi-paper", "jrdb-clean"):
         assert reg.get(tid).deprecated == "", tid
     assert main(["tasks"]) == 0
     lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()}
     for tid in V1:
         assert lines[tid].endswith(f"(deprecated: {reg.get(tid).deprecated})"), tid
     for tid in V2:
-        assert "deprecated" not in lines[tid] and f"{tid}-mini" in lines, tid
+        v3 = tid.replace("-v2", "-v3")
+        assert "deprecated" in lines[tid] and "deprecated" not in lines[v3] and f"{v3}-mini" in lines, tid
 
 
 @pytest.mark.parametrize("tid", V2 + tuple(f"{t}-mini" for t in V2))

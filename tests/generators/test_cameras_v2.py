@@ -333,6 +333,7 @@ def test_the_fixed_camera_task_is_declared_and_is_the_only_one() -> None:
             continue
         placement = read_task_config(spec).get("camera", {}).get("placement")
         assert spec.fixed_camera == (placement == "fixed"), tid
-    spec = reg.get("synth-urban-static-fixed-v2")
+    spec = reg.get("synth-urban-static-fixed-v3")
     cfg = parse_config(read_task_config(spec))
     assert spec.fixed_camera and not spec.deprecated and cfg.windows.leak_free and not cfg.task.world_transform
+    assert reg.get("synth-urban-static-fixed-v2").deprecated

@@ -149,15 +149,35 @@ def correct_poses(poses: np.ndarray, pivot: np.ndarray, correction: np.ndarray) 
                      poses[..., 2] + correction[..., 2]], axis=-1)
 
 
+def window_intrinsics(K: np.ndarray | None) -> np.ndarray | None:
+    """``(fx, fy, cx, cy)`` (B, 4) px of given intrinsics ``K`` (B, 3, 3) (``Inputs.camera_K``), None for None."""
+    if K is None:
+        return None
+    K = np.asarray(K, np.float64)
+    return np.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2]], axis=-1)
+
+
+def _pinhole(rig: np.ndarray, image_size: tuple[int, int], intr: np.ndarray | None) -> tuple:
+    """``(fx, fy, cx, cy)``: the rig's focal length with the principal point at the image centre,
+    or the given ``intr`` (..., 4) per element (each (...,), broadcasting against the points)."""
+    if intr is None:
+        W, H = image_size
+        return rig[4], rig[4], W / 2.0, H / 2.0
+    return intr[..., 0], intr[..., 1], intr[..., 2], intr[..., 3]
+
+
 def project_ground(ground: np.ndarray, poses: np.ndarray, rig: np.ndarray,
-                   image_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+                   image_size: tuple[int, int], intr: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (..., 2) and depths (...,) m of ground points (..., 2) m seen from ego ``poses`` (..., 3).
 
-    ``rig`` is :meth:`EgoRig.as_array` (5,). The camera frame is :func:`look_rotation`'s
-    (x right, y down, z forward); depths are clamped to the near plane before the division, so
-    that a point behind the camera gives a large but finite pixel (least squares keeps going).
+    ``rig`` is :meth:`EgoRig.as_array` (5,); ``intr`` (..., 4) ``(fx, fy, cx, cy)`` px per point,
+    where the camera's intrinsics are given (the rig's focal length is then not used). The camera
+    frame is :func:`look_rotation`'s (x right, y down, z forward); depths are clamped to the near
+    plane before the division, so that a point behind the camera gives a large but finite pixel
+    (least squares keeps going).
     """
-    fwd, height, pitch, yaw, f = rig
+    fwd, height, pitch, yaw, _ = rig
+    fx, fy, px, py = _pinhole(rig, image_size, intr)
     h = poses[..., 2]
     cy, sy = np.cos(h + yaw), np.sin(h + yaw)
     cp, sp = math.cos(pitch), math.sin(pitch)
@@ -166,9 +186,8 @@ def project_ground(ground: np.ndarray, poses: np.ndarray, rig: np.ndarray,
     xc = sy * dx - cy * dy
     yc = -sp * (cy * dx + sy * dy) + cp * height
     zc = cp * (cy * dx + sy * dy) + sp * height
-    inv = f / np.maximum(zc, NEAR_PLANE_M)
-    W, H = image_size
-    return np.stack([xc * inv + W / 2.0, yc * inv + H / 2.0], axis=-1), zc
+    z = np.maximum(zc, NEAR_PLANE_M)
+    return np.stack([xc * (fx / z) + px, yc * (fy / z) + py], axis=-1), zc
 
 
 #: Smallest downward slope (camera-ray drop per unit of travel) of a foot ray: a foot on or
@@ -176,19 +195,20 @@ def project_ground(ground: np.ndarray, poses: np.ndarray, rig: np.ndarray,
 MIN_RAY_DROP = 0.005
 
 
-def backproject_feet(pix: np.ndarray, poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+def backproject_feet(pix: np.ndarray, poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int],
+                     intr: np.ndarray | None = None) -> np.ndarray:
     """Ground points (..., 2) m where the rays of pixels (..., 2) from ego ``poses`` (..., 3) meet
-    the ground (z = 0); ``rig`` is :meth:`EgoRig.as_array` (5,).
+    the ground (z = 0); ``rig`` is :meth:`EgoRig.as_array` (5,), ``intr`` as :func:`project_ground`'s.
 
     The inverse of :func:`project_ground` below the horizon; a ray on or above it is taken to
     drop by :data:`MIN_RAY_DROP` (a far but finite point along its heading).
     """
-    fwd, height, pitch, yaw, f = rig
-    W, H = image_size
+    fwd, height, pitch, yaw, _ = rig
+    fx, fy, px, py = _pinhole(rig, image_size, intr)
     h = poses[..., 2]
     cy, sy = np.cos(h + yaw), np.sin(h + yaw)
     cp, sp = math.cos(pitch), math.sin(pitch)
-    a, b = (pix[..., 0] - W / 2.0) / f, (pix[..., 1] - H / 2.0) / f
+    a, b = (pix[..., 0] - px) / fx, (pix[..., 1] - py) / fy
     along = cp - b * sp                                        # the ray's horizontal part along the axis
     s = height / np.maximum(b * cp + sp, MIN_RAY_DROP)
     x = poses[..., 0] + fwd * np.cos(h) + s * (cy * along + sy * a)
@@ -196,19 +216,21 @@ def backproject_feet(pix: np.ndarray, poses: np.ndarray, rig: np.ndarray, image_
     return np.stack([x, y], axis=-1)
 
 
-def ego_cameras(poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int]
+def ego_cameras(poses: np.ndarray, rig: np.ndarray, image_size: tuple[int, int], K: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Intrinsics ``K`` (3, 3) and per-frame world-to-camera ``R`` (..., 3, 3), ``t`` (..., 3) of
-    the camera on ego ``poses`` (..., 3) with ``rig`` (5,)."""
+    the camera on ego ``poses`` (..., 3) with ``rig`` (5,); ``K`` given (B, 3, 3) (one per window,
+    ``Inputs.camera_K``) is returned as is instead of the rig's."""
     fwd, height, pitch, yaw, f = rig
     h = poses[..., 2]
     R = look_rotation(h + yaw, np.full(h.shape, pitch))
     centre = np.stack([poses[..., 0] + fwd * np.cos(h), poses[..., 1] + fwd * np.sin(h),
                        np.full(h.shape, height)], axis=-1)
     t = -np.einsum("...ij,...j->...i", R, centre)
+    if K is not None:
+        return np.asarray(K, np.float64), R, t
     W, H = image_size
-    K = np.array([[f, 0.0, W / 2.0], [0.0, f, H / 2.0], [0.0, 0.0, 1.0]])
-    return K, R, t
+    return np.array([[f, 0.0, W / 2.0], [0.0, f, H / 2.0], [0.0, 0.0, 1.0]]), R, t
 
 
 def finite_boxes(box: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -232,16 +254,18 @@ def typical_boxes(xy: np.ndarray, heading: np.ndarray, types: np.ndarray, K: np.
                   t: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     """Boxes (B, L, 4) px of typical-size agents (:data:`TYPICAL_SIZE` by ``types`` (B,)) at
     ``xy`` (B, L, 2) m with ``heading`` (B, L) rad, seen by per-frame cameras ``R`` (B, L, 3, 3),
-    ``t`` (B, L, 3) with intrinsics ``K`` (3, 3); a box with a corner behind the near plane is 0,
-    all are clipped near the image (:func:`finite_boxes`)."""
+    ``t`` (B, L, 3) with intrinsics ``K`` (3, 3), or (B, 3, 3) one per window; a box with a corner
+    behind the near plane is 0, all are clipped near the image (:func:`finite_boxes`)."""
     size = np.array([TYPICAL_SIZE.get(k, TYPICAL_SIZE["pedestrian"]) for k in types], np.float64).reshape(-1, 3)
     corners = box_corners(xy[..., 0], xy[..., 1], heading, size[:, None, 0], size[:, None, 1], size[:, None, 2])
     cam = np.einsum("blij,blpj->blpi", R, corners) + t[:, :, None, :]          # (B, L, 8, 3)
     z = cam[..., 2]
     behind = (z <= NEAR_PLANE_M).any(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * cam[..., 0] / z + K[0, 2]
-        v = K[1, 1] * cam[..., 1] / z + K[1, 2]
+        Kb = np.asarray(K, np.float64)
+        Kb = Kb if Kb.ndim == 2 else Kb[:, None, None]                           # (B, 1, 1, 3, 3)
+        u = Kb[..., 0, 0] * cam[..., 0] / z + Kb[..., 0, 2]
+        v = Kb[..., 1, 1] * cam[..., 1] / z + Kb[..., 1, 2]
     box = np.stack([u.min(-1), v.min(-1), u.max(-1) - u.min(-1), v.max(-1) - v.min(-1)], axis=-1)
     box[behind] = np.nan
     return finite_boxes(box, image_size)
@@ -258,7 +282,7 @@ def track_boxes(world: np.ndarray, future: np.ndarray, velocity: np.ndarray, typ
     """Boxes (B, T_obs + T_pred, 4) px of a target's observed track ``world`` (B, T_obs, 2) m, heading
     along its own motion, and its future ``future`` (B, T_pred, 2) m, heading along ``velocity``
     (B, 2) m/s, through per-frame cameras ``R`` (B, T_obs + T_pred, 3, 3), ``t`` (B, T_obs + T_pred, 3)
-    with intrinsics ``K`` (3, 3) (:func:`typical_boxes`; ``dt`` s between frames)."""
+    with intrinsics ``K`` (3, 3) or (B, 3, 3) (:func:`typical_boxes`; ``dt`` s between frames)."""
     vel_obs = np.gradient(world, dt, axis=1)
     heading = np.concatenate([np.arctan2(vel_obs[..., 1], vel_obs[..., 0]),
                               np.repeat(np.arctan2(velocity[:, 1:], velocity[:, :1]), future.shape[1], axis=1)],

@@ -28,6 +28,9 @@ and an unknown focal length ``focal_px``.
    its boxes are a typical-size 3D box of its type, heading along its velocity, projected through
    the per-frame cameras (observed poses, then planned poses). A box with a corner behind the
    camera is set to 0 and all boxes are clipped near the image, as the true-camera reference does.
+4. Where the task gives each window's intrinsics (``inputs.camera_K``: a calibrated camera, the
+   v3 tasks, whose focal length changes per scene), they replace the learned focal length and the
+   centred principal point everywhere, and the fit learns the mount alone.
 
 Angles are radians, distances metres, pixels px; poses are ``(x, y, heading)`` in the task's world
 frame (which differs per scene: nothing here assumes an absolute orientation).
@@ -50,7 +53,9 @@ from oostraj_bench.data.samples import Inputs, WindowSet
 from oostraj_bench.baselines.geometric import polynomial_smooth
 from oostraj_bench.baselines.image_geometry import extrapolate, linear_velocity
 from oostraj_bench.infra.errors import ConfigError, ModelError
-from oostraj_bench.baselines.ego_geometry import EgoRig, FOOT_REACH, backproject_feet, compose_plan, correct_poses, ego_cameras, ego_world_poses, retime_plan, track_boxes
+from oostraj_bench.baselines.ego_geometry import (EgoRig, FOOT_REACH, backproject_feet, compose_plan, correct_poses,
+                                                  ego_cameras, ego_world_poses, retime_plan, track_boxes,
+                                                  window_intrinsics)
 
 
 #: Bounds (low, high) of the rig's parameters, in the order of :class:`EgoRig`'s fields.
@@ -83,6 +88,10 @@ class _Pairs:
     window: np.ndarray
     frame: np.ndarray
 
+    def of(self, lo: int, hi: int) -> "_Pairs":
+        """Pairs ``lo:hi`` (one window's, the pairs being sorted by window)."""
+        return _Pairs(self.ground[lo:hi], self.pix[lo:hi], self.reach[lo:hi], self.window[lo:hi], self.frame[lo:hi])
+
 
 def _flat_pairs(sensor: np.ndarray, box: np.ndarray, keep: np.ndarray, types: np.ndarray, step: int) -> _Pairs:
     """Pairs of tracks ``sensor`` (B, N, T, 2) m and ``box`` (B, N, T, 4) px of agents of
@@ -103,14 +112,15 @@ def _cat_pairs(*parts: _Pairs) -> _Pairs:
 
 
 def foot_residuals(pix: np.ndarray, ground: np.ndarray, reach: np.ndarray, poses: np.ndarray, rig: np.ndarray,
-                   image_size: tuple[int, int]) -> np.ndarray:
+                   image_size: tuple[int, int], intr: np.ndarray | None = None) -> np.ndarray:
     """(P, 2) m: where box feet ``pix`` (P, 2) px meet the ground (:func:`backproject_feet`) from
     ego ``poses`` (P, 3), less where they should: the sensor positions ``ground`` (P, 2) m moved
-    ``reach`` (P,) m towards the camera (the nearest edge of the agent's box)."""
+    ``reach`` (P,) m towards the camera (the nearest edge of the agent's box). ``intr`` (P, 4):
+    each pair's given intrinsics ``(fx, fy, cx, cy)``, where the task gives them."""
     h = poses[..., 2]
     sight = ground - (poses[..., :2] + rig[0] * np.stack([np.cos(h), np.sin(h)], axis=-1))
     dist = np.maximum(np.linalg.norm(sight, axis=-1), 1.0)
-    return backproject_feet(pix, poses, rig, image_size) - (ground - (reach / dist)[..., None] * sight)
+    return backproject_feet(pix, poses, rig, image_size, intr) - (ground - (reach / dist)[..., None] * sight)
 
 
 def _soft_l1(r: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -203,6 +213,8 @@ class EgoPinhole:
         self.n_focal = n_focal
         self.seed = seed
         self.rig: EgoRig | None = None
+        #: Whether the rig was fitted through each window's given intrinsics (``inputs.camera_K``).
+        self.uses_intrinsics = False
         #: Median ground residual (m) of the rig fit over its pairs (a diagnostic).
         self.fit_residual_m: float | None = None
 
@@ -212,26 +224,30 @@ class EgoPinhole:
         return np.array([self.pose_sigma_m, self.pose_sigma_m, self.heading_sigma_rad])
 
     def _joint_residuals(self, params: np.ndarray, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray | None,
-                         size: tuple[int, int], with_corrections: bool) -> np.ndarray:
+                         size: tuple[int, int], with_corrections: bool, intr: np.ndarray | None = None) -> np.ndarray:
         """Residuals of the rig fit: ground points (2P,) in ``ground_scale_m`` units, then the
-        corrections' prior (3n,), where ``params`` = rig (5,) + corrections (3n,)."""
-        rig = params[:5]
+        corrections' prior (3n,), where ``params`` = rig (5,) + corrections (3n,); with the pairs'
+        given intrinsics ``intr`` (P, 4), the mount (4,) + corrections (no focal length to learn)."""
+        nr = 5 if intr is None else 4
+        rig = params[:5] if intr is None else np.append(params[:4], np.nan)
         if with_corrections:
-            corr = params[5:].reshape(-1, 3)
+            corr = params[nr:].reshape(-1, 3)
             pose = correct_poses(pose, pivot[pairs.window], corr[pairs.window])
-        r = (foot_residuals(pairs.pix, pairs.ground, pairs.reach, pose, rig, size) / self.ground_scale_m).ravel()
+        r = (foot_residuals(pairs.pix, pairs.ground, pairs.reach, pose, rig, size, intr) / self.ground_scale_m).ravel()
         if not with_corrections:
             return r
         return np.concatenate([r, (corr / self._prior_scale()).ravel()])
 
     def _mount_residuals(self, mount: np.ndarray, focal_px: float, pairs: _Pairs, pose: np.ndarray,
-                         size: tuple[int, int]) -> np.ndarray:
-        """The rig fit's ground residuals (2P,) for the mount (4,) at a fixed focal length, without
-        pose corrections."""
-        return self._joint_residuals(np.append(mount, focal_px), pairs, pose, None, size, False)
+                         size: tuple[int, int], intr: np.ndarray | None = None) -> np.ndarray:
+        """The rig fit's ground residuals (2P,) for the mount (4,) at a fixed focal length (or the
+        pairs' given intrinsics ``intr`` (P, 4)), without pose corrections."""
+        return self._joint_residuals(np.append(mount, focal_px) if intr is None else mount, pairs, pose, None,
+                                     size, False, intr)
 
     def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
-        """Learn the rig (mount and focal length) from a seeded choice of training windows."""
+        """Learn the rig (mount and focal length) from a seeded choice of training windows; where
+        the task gives each window's intrinsics (``inputs.camera_K``), the mount alone, through them."""
         inp = train.inputs
         check_ego_inputs(inp)
         if len(train) == 0:
@@ -253,27 +269,36 @@ class EgoPinhole:
         pose = poses[idx][pairs.window, pairs.frame]                                   # (P, 3)
         pivot = poses[idx, :, :2].mean(axis=1)                                         # (n, 2)
         size = inp.image_size
+        given = window_intrinsics(inp.camera_K)
+        intr = None if given is None else given[idx][pairs.window]                     # (P, 4)
+        self.uses_intrinsics = intr is not None
+        nr = 4 if self.uses_intrinsics else 5
         lo, hi = (np.array(v) for v in zip(*RIG_BOUNDS))
-        # Stage 1: mount only (no corrections), for each focal length of a coarse grid.
+        # Stage 1: mount only (no corrections), for each focal length of a coarse grid (or through
+        # the given intrinsics).
         best = None
-        for f in np.geomspace(lo[4], hi[4], self.n_focal):
-            res = least_squares(self._mount_residuals, np.array(RIG_START[:4]), args=(float(f), pairs, pose, size),
+        for f in (np.geomspace(lo[4], hi[4], self.n_focal) if intr is None else [np.nan]):
+            res = least_squares(self._mount_residuals, np.array(RIG_START[:4]),
+                                args=(float(f), pairs, pose, size, intr),
                                 bounds=(lo[:4], hi[:4]), loss="soft_l1", max_nfev=40)
             if best is None or res.cost < best[0]:
-                best = (res.cost, np.append(res.x, f))
+                best = (res.cost, res.x if intr is not None else np.append(res.x, f))
         # Stage 2: rig and per-window corrections jointly (a sparse Jacobian).
         n = idx.size
         x0 = np.concatenate([best[1], np.zeros(3 * n)])
         cb = np.tile(CORRECTION_BOUND, n)
-        sparsity = self._sparsity(pairs.window, n)
-        res = least_squares(self._joint_residuals, x0, args=(pairs, pose, pivot, size, True),
-                            bounds=(np.concatenate([lo, -cb]), np.concatenate([hi, cb])), loss="soft_l1",
+        sparsity = self._sparsity(pairs.window, n, nr)
+        res = least_squares(self._joint_residuals, x0, args=(pairs, pose, pivot, size, True, intr),
+                            bounds=(np.concatenate([lo[:nr], -cb]), np.concatenate([hi[:nr], cb])), loss="soft_l1",
                             jac_sparsity=sparsity, x_scale="jac", max_nfev=100)
         x = res.x if np.isfinite(res.x).all() else x0
-        self.rig = EgoRig(*(float(v) for v in x[:5]))
-        corr = x[5:].reshape(-1, 3)
+        # with given intrinsics the rig's focal length is the training windows' median (a diagnostic)
+        focal = float(x[4]) if intr is None else float(np.median(given[idx, 0]))
+        self.rig = EgoRig(*(float(v) for v in x[:4]), focal)
+        corr = x[nr:].reshape(-1, 3)
         r = foot_residuals(pairs.pix, pairs.ground, pairs.reach,
-                           correct_poses(pose, pivot[pairs.window], corr[pairs.window]), x[:5], size)
+                           correct_poses(pose, pivot[pairs.window], corr[pairs.window]), self.rig.as_array(), size,
+                           intr)
         self.fit_residual_m = float(np.median(np.linalg.norm(r, axis=1)))
         if self.plan_timing == "auto":
             pick = np.sort(rng.choice(len(train), min(TIMING_WINDOWS, len(train)), replace=False))
@@ -287,34 +312,35 @@ class EgoPinhole:
             self.timing = min(("plan", "hold"), key=lambda k: (self.timing_sums[k], k != "plan"))
 
     @staticmethod
-    def _sparsity(window: np.ndarray, n: int) -> coo_matrix:
-        """The Jacobian's pattern: foot rows depend on the rig and their window's correction,
-        prior rows on their own correction parameter."""
+    def _sparsity(window: np.ndarray, n: int, nr: int = 5) -> coo_matrix:
+        """The Jacobian's pattern: foot rows depend on the rig (``nr`` parameters) and their
+        window's correction, prior rows on their own correction parameter."""
         P = window.size
-        rows = np.repeat(np.arange(2 * P), 8)
-        cols = np.concatenate([np.arange(5)[None, :].repeat(P, 0), 5 + 3 * window[:, None] + np.arange(3)], axis=1)
+        rows = np.repeat(np.arange(2 * P), nr + 3)
+        cols = np.concatenate([np.arange(nr)[None, :].repeat(P, 0), nr + 3 * window[:, None] + np.arange(3)], axis=1)
         cols = np.repeat(cols, 2, axis=0).ravel()
         prior = np.arange(3 * n)
         return coo_matrix((np.ones(rows.size + prior.size), (np.concatenate([rows, 2 * P + prior]),
-                                                              np.concatenate([cols, 5 + prior]))),
-                          shape=(2 * P + 3 * n, 5 + 3 * n))
+                                                              np.concatenate([cols, nr + prior]))),
+                          shape=(2 * P + 3 * n, nr + 3 * n))
 
     # -- predict --
 
     def _window_residuals(self, corr: np.ndarray, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray,
-                          rig: np.ndarray, size: tuple[int, int], scale: np.ndarray) -> np.ndarray:
+                          rig: np.ndarray, size: tuple[int, int], scale: np.ndarray,
+                          intr: np.ndarray | None = None) -> np.ndarray:
         """One window's residuals: ground points (2P,) in ``ground_scale_m`` units, then the prior
-        ``corr / scale`` (3,) (``scale`` inf where no prior)."""
-        r = foot_residuals(pairs.pix, pairs.ground, pairs.reach, correct_poses(pose, pivot, corr), rig, size)
+        ``corr / scale`` (3,) (``scale`` inf where no prior); ``intr`` (4,) its given intrinsics."""
+        r = foot_residuals(pairs.pix, pairs.ground, pairs.reach, correct_poses(pose, pivot, corr), rig, size, intr)
         return np.concatenate([(r / self.ground_scale_m).ravel(), corr / scale])
 
     def _heading_start(self, pairs: _Pairs, pose: np.ndarray, pivot: np.ndarray, rig: np.ndarray,
-                       size: tuple[int, int]) -> np.ndarray:
+                       size: tuple[int, int], intr: np.ndarray | None = None) -> np.ndarray:
         """The correction (3,) on a heading grid with the lowest soft-L1 ground cost (vectorised)."""
         corr = np.zeros((HEADING_GRID, 1, 3))
         corr[:, 0, 2] = np.linspace(-np.pi, np.pi, HEADING_GRID, endpoint=False)
         r = foot_residuals(pairs.pix[None], pairs.ground[None], pairs.reach[None],
-                           correct_poses(pose[None], pivot, corr), rig, size)
+                           correct_poses(pose[None], pivot, corr), rig, size, intr)
         cost = _soft_l1((r / self.ground_scale_m).reshape(HEADING_GRID, -1))
         return corr[int(np.argmin(cost)), 0]
 
@@ -330,23 +356,33 @@ class EgoPinhole:
         bounds = np.searchsorted(pairs.window, np.arange(len(inputs) + 1))
         out = np.zeros((len(inputs), 3))
         cb = np.array(CORRECTION_BOUND)
+        given = self._given_intrinsics(inputs)
         for b in range(len(inputs)):
             lo, hi = int(bounds[b]), int(bounds[b + 1])
             if hi - lo < self.min_pairs:
                 continue
-            own = _Pairs(pairs.ground[lo:hi], pairs.pix[lo:hi], pairs.reach[lo:hi], pairs.window[lo:hi],
-                         pairs.frame[lo:hi])
+            own = pairs.of(lo, hi)
+            intr = None if given is None else given[b]
             pose = poses[b, own.frame]
             scale = self._prior_scale()
             x0 = np.zeros(3)
             if travel[b] < self.min_travel_m:
                 scale[2] = np.inf
-                x0 = self._heading_start(own, pose, pivot[b], rig, size)
-            res = least_squares(self._window_residuals, x0, args=(own, pose, pivot[b], rig, size, scale),
+                x0 = self._heading_start(own, pose, pivot[b], rig, size, intr)
+            res = least_squares(self._window_residuals, x0, args=(own, pose, pivot[b], rig, size, scale, intr),
                                 bounds=(-cb, cb), loss="soft_l1", max_nfev=30)
             if np.isfinite(res.x).all():
                 out[b] = res.x
         return out
+
+    def _given_intrinsics(self, inputs: Inputs) -> np.ndarray | None:
+        """``(fx, fy, cx, cy)`` (B, 4) of each window's given camera where the rig was fitted
+        through them, else None; a model fitted so refuses inputs without them (one line)."""
+        if not self.uses_intrinsics:
+            return None
+        if inputs.camera_K is None:
+            raise ModelError("EgoPinhole: fitted through the task's intrinsics, but inputs.camera_K is None")
+        return window_intrinsics(inputs.camera_K)
 
     def predict(self, inputs: Inputs) -> Prediction:
         """Boxes of the targets through the estimated per-frame cameras (observed, then planned)."""
@@ -384,7 +420,8 @@ class EgoPinhole:
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, dt, self.velocity_window)
         future = extrapolate(world[:, -1], v, Tp, dt)
-        K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size)
+        given = None if self._given_intrinsics(inputs) is None else inputs.camera_K
+        K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size, given)
         box = track_boxes(world, future, v, inputs.target_type, K, R, t, dt, inputs.image_size)
         return Prediction(denoised_box=box[:, :T], future_box=box[:, T:], denoised_world=world)
 

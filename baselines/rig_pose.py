@@ -51,7 +51,7 @@ from oostraj_bench.data.samples import Inputs, WindowSet, take_windows
 from oostraj_bench.evaluation.reference import (ANY_TYPE, CANDIDATES, Motion, choose_motion, motions, predict_with_cameras, process_noise,
                                              smooth_by_type)
 from oostraj_bench.evaluation.protocol import Prediction
-from oostraj_bench.geometry.camera import box_feet
+from oostraj_bench.geometry.camera import box_feet, intrinsics_matrix
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.errors import ConfigError, ModelError
 
@@ -270,8 +270,7 @@ class RigPose:
         feet = box_feet(train.truth.box_obs.astype(np.float64))[:, ::self.frame_step]          # (B, T', 2)
         true = train.truth.world_obs.astype(np.float64)[:, ::self.frame_step]
         if self.rig_varies:
-            K = np.zeros((len(feet), 3, 3))
-            K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = cams["fx"], cams["fy"], cams["cx"], cams["cy"], 1
+            K = intrinsics_matrix(cams["fx"], cams["fy"], cams["cx"], cams["cy"])
             local = ground_feet(feet, K, cams["z"], cams["pitch"], cams["roll"], 1e9)
         else:
             local = ground_feet(feet, self.K, self.height_m, self.pitch, self.roll, 1e9)

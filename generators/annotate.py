@@ -107,13 +107,14 @@ def ego_view(rec: RecordedTracks, carrier: int, cam: CameraConfig, scene_id: str
 
 
 def project(rec: RecordedTracks, rows: np.ndarray, K: np.ndarray, R: np.ndarray,
-            t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            t: np.ndarray, fixed_order: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The 3D boxes of ``rows`` (M,) and their projections: corners (M, 8, 3) metres, image boxes
     ``[x_min, y_min, w, h]`` (M, 4) px (NaN where a corner is behind the camera) and the depth (M,)
-    metres of each footprint centre (:func:`oostraj_bench.geometry.camera.project_boxes`)."""
+    metres of each footprint centre (:func:`oostraj_bench.geometry.camera.project_boxes`, with its
+    ``fixed_order``)."""
     a = rec.row_agent[rows]
     corners = box_corners(rec.x[rows], rec.y[rows], rec.heading[rows], rec.length[a], rec.width[a], rec.height[a])
-    box, depth = project_boxes(corners, K, R, t)
+    box, depth = project_boxes(corners, K, R, t, fixed_order=fixed_order)
     return corners, box, depth
 
 

@@ -47,8 +47,8 @@ from oostraj_bench.infra.processes import Terminated, received_signals, sigterm_
 from oostraj_bench.generators.maps import draw_maps
 from oostraj_bench.generators.scene_draws import grid_centre, draw_scenes
 from oostraj_bench.generators.backends import BACKENDS, run_local, run_ray
-from oostraj_bench.generators.stored_config import normalized_config
-from oostraj_bench.generators.task_config import GenerationConfig, noise_config, parse_config
+from oostraj_bench.generators.stored_config import noise_config, normalized_config
+from oostraj_bench.generators.task_config import GenerationConfig, parse_config
 from oostraj_bench.generators.work_files import open_work, part_path, scene_finished, work_dir, work_stamp
 
 

@@ -64,21 +64,25 @@ class RecordedTracks:
     carrier_desired_speed: np.ndarray | None = None
     carrier_path_ahead: np.ndarray | None = None
 
-    def on_grid(self) -> "RecordedTracks":
+    def on_grid(self, exact: bool = False) -> "RecordedTracks":
         """These tracks with every float rounded to the float grid
         (:mod:`oostraj_bench.data.float_grid`): positions, sizes, junctions and the path ahead to
         1e-3 m, headings to 1e-5 rad, the desired speed to 1e-3 m/s. What the pipeline computes
         from them then starts from the same bits on every machine, whatever the simulator's
-        arithmetic did in the last ulps."""
-        from oostraj_bench.data.float_grid import round_to
+        arithmetic did in the last ulps. ``exact``: with a band about each tie
+        (:func:`~oostraj_bench.data.float_grid.round_exact`), so that a simulator's exact decimal
+        on a tie of the grid rounds alike on every machine (the exact grid)."""
+        from oostraj_bench.data.float_grid import round_exact, round_to
+
+        rnd = round_exact if exact else round_to
 
         def opt(a: np.ndarray | None, unit: str) -> np.ndarray | None:
-            return None if a is None else round_to(a, unit)
+            return None if a is None else rnd(a, unit)
 
         return dataclasses.replace(
-            self, length=round_to(self.length, "m"), width=round_to(self.width, "m"),
-            height=round_to(self.height, "m"), x=round_to(self.x, "m"), y=round_to(self.y, "m"),
-            heading=round_to(self.heading, "rad"), junctions=round_to(self.junctions, "m").reshape(-1, 2),
+            self, length=rnd(self.length, "m"), width=rnd(self.width, "m"),
+            height=rnd(self.height, "m"), x=rnd(self.x, "m"), y=rnd(self.y, "m"),
+            heading=rnd(self.heading, "rad"), junctions=rnd(self.junctions, "m").reshape(-1, 2),
             carrier_desired_speed=opt(self.carrier_desired_speed, "m/s"),
             carrier_path_ahead=opt(self.carrier_path_ahead, "m"))
 

@@ -110,7 +110,9 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
     With an ego camera the carrier vehicle (``ego``, or :func:`carrier_index`) leaves the agents,
     and the scene is cut to the frames it is recorded in. ``draw``: the scene's pole (grid frame)
     and world transform, where the task draws them up front; every position, heading and the
-    camera are then in the transformed frame (boxes do not change).
+    camera are then in the transformed frame (boxes do not change). On the exact grid
+    (``task.float_grid_exact``) the boxes are those of the camera as stored (K, R and t on the
+    grid), projected in a fixed order of operations.
     """
     grid = rec.junctions
     world = draw.world if draw is not None else None
@@ -118,7 +120,11 @@ def scene_tables(rec: RecordedTracks, cfg: GenerationConfig, scene_id: str, seed
         rec = transformed(rec, world)
     view = camera_view(rec, grid, cfg, scene_id, seed, ego, draw)
     rows, cam = view.rows, cfg.camera
-    corners, box, depth = project(rec, rows, view.K, view.R, view.t)
+    if cfg.task.float_grid_exact:   # the boxes of the camera as stored, in a fixed order of operations
+        K, R, t = round_to(view.K, "px"), round_to(view.R, "rotation"), round_to(view.t, "m")
+        corners, box, depth = project(rec, rows, K, R, t, fixed_order=True)
+    else:
+        corners, box, depth = project(rec, rows, view.K, view.R, view.t)
     buildings, blocked = building_occlusion(grid if world is not None else rec.junctions, corners, box, view.centre,
                                             cfg.buildings, seed, pole=cam.mode == "static", world=world)
     frame = rec.row_frame[rows]
@@ -152,7 +158,7 @@ def run_scene(cfg: GenerationConfig, index: int) -> tuple[dict[str, pa.Table], l
     except OostrajError as exc:
         raise GenerationError(f"scene {scene_id} (seed {seed}): {exc}") from None
     grid = cfg.task.float_grid
-    cols = scene_tables(rec.on_grid() if grid else rec, cfg, scene_id, seed, draw=draw)
+    cols = scene_tables(rec.on_grid(exact=cfg.task.float_grid_exact) if grid else rec, cfg, scene_id, seed, draw=draw)
     tables = {k: table_from_columns(k, on_grid(k, cols[k]) if grid else cols[k]) for k in ("agents", "tracks", "cameras")}
     buildings = round_to(cols["buildings"], "m") if grid else cols["buildings"]
     return tables, buildings.tolist(), rec.sumo_version

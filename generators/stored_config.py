@@ -11,7 +11,8 @@ from typing import Any
 
 from oostraj_bench.infra.config import to_dict
 from oostraj_bench.data.samples import window_spec
-from oostraj_bench.generators.task_config import GenerationConfig, noise_config, parse_config
+from oostraj_bench.geometry.noise import GpsNoiseConfig
+from oostraj_bench.generators.task_config import GenerationConfig, parse_config
 
 
 
@@ -38,6 +39,29 @@ V2_KEYS = {
     "camera": V1_KEYS["camera"] + ("placement", "lateral_m", "min_separation_m", "min_separation_deg"),
     "windows": V1_KEYS["windows"] + ("leak_free", "calib_history_s", "calib_max_agents", "calib_stride"),
 }
+
+
+#: The ``[noise.gps]`` keys added after identity v2 (the shared error, the phone share): stored in
+#: ``dataset.json`` only where a config sets them away from their defaults, so that a dataset made
+#: before keeps its stored config, and so its identity.
+GPS_LATER_KEYS = ("shared_sigma_m", "shared_length_m", "shared_tau_s", "phone_share")
+
+
+def _gps_stored(gps: GpsNoiseConfig) -> dict[str, Any]:
+    """``[noise.gps]`` as stored: a key of :data:`GPS_LATER_KEYS` only away from its default."""
+    d = to_dict(gps)
+    default = to_dict(GpsNoiseConfig())
+    return {k: v for k, v in d.items() if k not in GPS_LATER_KEYS or v != default[k]}
+
+
+def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
+    """The sensor-noise part of the config, as stored in ``dataset.json``: the agents' sensor and,
+    with ego inputs, the odometry model of the camera vehicle too (its GPS is the agents')."""
+    out: dict[str, Any] = {"sensor": cfg.sensor}
+    out[cfg.sensor] = _gps_stored(cfg.gps) if cfg.sensor == "gps" else to_dict(cfg.odometry)
+    if cfg.camera.ego_inputs:
+        out["gps"], out["odometry"] = _gps_stored(cfg.gps), to_dict(cfg.odometry)
+    return out
 
 
 def _stored(obj: Any, keys: tuple[str, ...] | None) -> dict[str, Any]:

@@ -35,6 +35,9 @@ class TaskSection:
     ``float_grid``: round the recording and every stored float to the float grid
     (:mod:`oostraj_bench.data.float_grid`), so that the bytes do not depend on the machine's
     floating-point kernels (the moving-camera v2 tasks and every task after them).
+    ``float_grid_exact`` (with ``float_grid``): the exact grid, the recording rounded through a
+    finer grid and boxes projected from the stored camera in a fixed order of operations (the v3
+    tasks on SUMO; :mod:`oostraj_bench.data.float_grid`).
     """
 
     name: str
@@ -46,8 +49,12 @@ class TaskSection:
     world_transform: bool = False
     world_shift_m: float = 500.0
     float_grid: bool = False
+    float_grid_exact: bool = False
 
     def __post_init__(self) -> None:
+        require(self.float_grid or not self.float_grid_exact, "task.float_grid_exact",
+                "false unless task.float_grid = true (the exact grid is a way of rounding to the grid)",
+                self.float_grid_exact)
         require(self.n_scenes >= 3, "task.n_scenes", "an integer >= 3 (one scene per split at least)", self.n_scenes)
         require(0 <= self.seed < 2**31 - 1, "task.seed", "an integer in [0, 2**31 - 1)", self.seed)
         f = self.split_fractions
@@ -169,18 +176,6 @@ def parse_config(config: dict[str, Any]) -> GenerationConfig:
     )
 
 
-#: The ``[noise.gps]`` keys added after identity v2 (the shared error, the phone share): stored in
-#: ``dataset.json`` only where a config sets them away from their defaults, so that a dataset made
-#: before keeps its stored config, and so its identity.
-GPS_LATER_KEYS = ("shared_sigma_m", "shared_length_m", "shared_tau_s", "phone_share")
-
-
-def _gps_stored(gps: GpsNoiseConfig) -> dict[str, Any]:
-    d = to_dict(gps)
-    default = to_dict(GpsNoiseConfig())
-    return {k: v for k, v in d.items() if k not in GPS_LATER_KEYS or v != default[k]}
-
-
 def _check_maps(scene: Any, camera: CameraConfig, buildings: BuildingsConfig) -> None:
     """The rules between ``[sumo]``'s networks and the camera and buildings (one line each)."""
     maps = getattr(scene, "maps", 0)
@@ -196,13 +191,3 @@ def _check_maps(scene: Any, camera: CameraConfig, buildings: BuildingsConfig) ->
             "'continuous' with sumo.maps > 0 (a pole beside one of its map's streets)", camera.placement)
     require(not camera.separated, "camera.min_separation_m", "0 with sumo.maps > 0 (val/test cameras stand on maps "
             "that no training scene uses)", camera.min_separation_m)
-
-
-def noise_config(cfg: GenerationConfig) -> dict[str, Any]:
-    """The sensor-noise part of the config, as stored in ``dataset.json``: the agents' sensor and,
-    with ego inputs, the odometry model of the camera vehicle too (its GPS is the agents')."""
-    out: dict[str, Any] = {"sensor": cfg.sensor}
-    out[cfg.sensor] = _gps_stored(cfg.gps) if cfg.sensor == "gps" else to_dict(cfg.odometry)
-    if cfg.camera.ego_inputs:
-        out["gps"], out["odometry"] = _gps_stored(cfg.gps), to_dict(cfg.odometry)
-    return out

@@ -12,6 +12,7 @@ import pyarrow.compute as pc
 
 from oostraj_bench.data.schema import CAMERA_ROTATION
 from oostraj_bench.data.storage import Dataset
+from oostraj_bench.geometry.camera import intrinsics_matrix
 from oostraj_bench.infra.errors import DataError
 
 
@@ -153,10 +154,7 @@ def _pose(cams: pa.Table) -> tuple[np.ndarray, np.ndarray]:
 
 def _intrinsics(cams: pa.Table) -> np.ndarray:
     """(C, 3, 3) float64 intrinsics of the camera rows."""
-    fx, fy, cx, cy = (_col(cams, c, np.float64) for c in ("fx", "fy", "cx", "cy"))
-    K = np.zeros((cams.num_rows, 3, 3))
-    K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = fx, fy, cx, cy, 1.0
-    return K
+    return intrinsics_matrix(*(_col(cams, c, np.float64) for c in ("fx", "fy", "cx", "cy")))
 
 
 def _projections(cams: pa.Table, frame0: int, n_frames: int) -> np.ndarray:

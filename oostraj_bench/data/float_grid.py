@@ -30,6 +30,16 @@ fractions              1e-4       occlusion, occlusion_building, imu_* (float32)
 ego plan               1e-3 m     forward, left (float32); its heading change 1e-5 rad
 =====================  =========  ==================================================================
 
+**The exact grid** (``[task] float_grid_exact = true``, the v3 tasks on SUMO): a simulator's
+outputs are often exact decimals themselves (SUMO's lane geometry: a pedestrian standing at
+y = 0.0425 m), i.e. exactly on a tie of the 1 mm grid, and the ulp an angle's cosine adds when
+the footprint centre is computed from the front bumper decides the side. There the recording is
+rounded with a band about each tie (:func:`round_exact`: a value within 1e-6 of a step of a tie
+is taken for the tie and rounded to even), so a value within an ulp of a tie resolves the same
+way everywhere; and boxes are projected from the camera as stored (on the
+grid) in a fixed order of IEEE operations (:func:`oostraj_bench.geometry.camera.to_camera`'s
+``fixed_order``), so that neither the rotation's cosines nor a BLAS kernel's fusion reaches them.
+
 Rounding is ``round(v * scale) / scale`` with an integer ``scale = 1 / step`` (both operations
 IEEE-exact to the nearest double, so the result depends on the integer ``round(v * scale)``
 alone), ties to even, NaN kept, and ``-0.0`` written ``0.0``. The v1 and the static v2 tasks
@@ -71,6 +81,29 @@ def round_to(values: np.ndarray, unit: str) -> np.ndarray:
     scale = float(SCALES[unit])
     v = np.asarray(values, dtype=np.float64)
     return np.round(v * scale) / scale + 0.0
+
+
+#: Half the width, in steps, of the band about a tie of the grid inside which :func:`round_exact`
+#: takes a value for the tie itself. Wide against what an ulp moves a stored quantity (1e-9 of a
+#: step for a 10 km coordinate on the 1 mm grid), narrow against the step.
+TIE_BAND = 1e-6
+
+
+def round_exact(values: np.ndarray, unit: str) -> np.ndarray:
+    """``values`` (any shape, float) rounded to the step of ``unit``, with a value within
+    :data:`TIE_BAND` steps of a tie of the grid taken for the tie itself (rounded to even): a
+    simulator's exact decimal on a tie (y = 0.0425 m on the 1 mm grid) then rounds alike on every
+    machine, whichever side of it the last ulp of an earlier cosine put it. As float64, NaN kept,
+    no negative zero; elsewhere the same as :func:`round_to`. A value moved by ``eps`` steps now
+    changes its result where it lies within ``eps`` of a band's edge (two edges per step): about
+    as rarely as :func:`round_to`'s results change."""
+    scale = float(SCALES[unit])
+    r = np.asarray(values, dtype=np.float64) * scale
+    n = np.floor(r)
+    f = r - n                                   # exact: r and floor(r) share their last bits' grid
+    tie = np.abs(f - 0.5) <= TIE_BAND
+    up = np.where(tie, np.mod(n, 2.0) == 1.0, f > 0.5)
+    return (n + up) / scale + 0.0
 
 
 def plan_on_grid(plan: np.ndarray) -> np.ndarray:

@@ -141,8 +141,9 @@ def evaluate_reference(task: TaskData, seed: int = 0, n_boot: int = 1000, bootst
         q = {kind: q0[kind] * chosen[kind].q_scale if kind in chosen else q0[kind] for kind in q0}
         motion = {kind: c.choice.motion for kind, c in chosen.items()}
         family = {kind: c.as_dict() for kind, c in chosen.items()}
+    differential = frozenset(kind for kind, c in (chosen.items() if not given else ()) if c.differential)
     w1, c1 = time.perf_counter(), time.process_time()
-    pred = validate_prediction(reference_predict(task.test.inputs, task.test.truth, gps, q, motion),
+    pred = validate_prediction(reference_predict(task.test.inputs, task.test.truth, gps, q, motion, differential),
                                task.test.inputs, "reference")
     timing = {"fit_wall_s": w1 - w0, "fit_cpu_s": c1 - c0, "predict_wall_s": time.perf_counter() - w1,
               "predict_cpu_s": time.process_time() - c1}

@@ -11,10 +11,18 @@ constant velocity, or a velocity that decays with a time constant, whichever giv
 reference's lowest training SUM. It is a reference, not a bound: a submission may beat it
 (better box sizes, better motion models). Vectorised over windows: every window shares dt and
 noise, so the gains are computed once.
+
+Where receivers near each other share part of their GPS error (``[noise.gps] shared_sigma_m``,
+the v3 tasks), the family also holds a **differential** member (:func:`context_offset`): through
+the true camera each context agent's box says where it stands, its GPS less that is its error,
+and the median over the context agents of their median errors over the observation estimates
+the part the target shares with them; the target's track is corrected by it before smoothing.
+Whether a type uses it is chosen on val like the rest.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +41,10 @@ REFERENCE_MODEL = "oostraj_bench.evaluation.reference:reference_predict"
 
 #: Typical 3D box (length, width, height) m by agent type.
 TYPICAL_SIZE = {"pedestrian": (0.3, 0.5, 1.75), "vehicle": (4.5, 1.8, 1.5), "cyclist": (1.8, 0.6, 1.7)}
+
+#: How much nearer the camera a box's foot (bottom centre) lies than its footprint centre, m, by
+#: type: ``(L + W) / pi``, the mean over headings of its nearest edge's lead along the line of sight.
+_FOOT_REACH = {kind: (size[0] + size[1]) / np.pi for kind, size in TYPICAL_SIZE.items()}
 
 #: Time constants (s) of the damped-velocity candidates.
 DAMPING_TAUS_S = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0)
@@ -187,17 +199,65 @@ def _kept_finite(box: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     return box
 
 
-def smooth_tracks(inputs: Inputs, gps: GpsNoiseConfig, q: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+def smooth_tracks(inputs: Inputs, gps: GpsNoiseConfig, q: dict[str, float],
+                  offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The RTS-smoothed sensor tracks (B, T_obs, 2) m and their last filtered velocity (B, 2) m/s.
 
     ``gps`` is the task's GPS noise config (its ``sigma_white_m``, ``sigma_bias_m``,
     ``shared_sigma_m``, ``rate_hz``); ``q`` the process noise per agent type (:func:`process_noise`;
-    1.0 for a type not in it).
+    1.0 for a type not in it). ``offset`` (B, 2) m: an estimate of each window's shared GPS error
+    (:func:`context_offset`; NaN where there is none), taken off the tracks first; the
+    measurement variance then counts, instead of the shared error, the estimate's own (about
+    another receiver's bias).
     """
     dt = inputs.dt
-    r = float(gps.sigma_white_m) ** 2 + float(gps.sigma_bias_m) ** 2 + float(gps.shared_sigma_m) ** 2
+    white, bias, shared = float(gps.sigma_white_m) ** 2, float(gps.sigma_bias_m) ** 2, float(gps.shared_sigma_m) ** 2
     every = max(1, int(round(1.0 / (float(gps.rate_hz) * dt))))
-    return smooth_by_type(inputs.target_sensor.astype(np.float64), inputs.target_type, dt, every, r, q)
+    z = inputs.target_sensor.astype(np.float64)
+    if offset is None:
+        return smooth_by_type(z, inputs.target_type, dt, every, white + bias + shared, q)
+    has = np.isfinite(offset).all(axis=-1)
+    smooth, vel = np.empty_like(z), np.empty((len(z), 2))
+    for sel, shift, r in ((has, offset, white + 2.0 * bias), (~has, None, white + bias + shared)):
+        if sel.any():
+            zz = z[sel] - (shift[sel][:, None, :] if shift is not None else 0.0)
+            smooth[sel], vel[sel] = smooth_by_type(zz, inputs.target_type[sel], dt, every, r, q)
+    return smooth, vel
+
+
+def context_offset(inputs: Inputs, P: np.ndarray) -> np.ndarray:
+    """(B, 2) m: the GPS error each window's target shares with its context agents, estimated
+    through the window's cameras ``P`` (B, T_obs, 3, 4) (the true ones for the reference): each
+    context agent's box foot (bottom centre) meets the ground through its frame's camera, moved
+    away from the camera by its type's foot reach (the nearest edge of a box is not its centre);
+    its GPS less that point is its error; the median over its observed frames, then the median
+    over the window's context agents. NaN where a window has no context agent with a box and a
+    fix on a common frame."""
+    from oostraj_bench.geometry.camera import box_feet
+
+    B, N, T = inputs.context_sensor.shape[:3]
+    Pm = np.asarray(P, np.float64)[:, :T]
+    Hm = Pm[..., [0, 1, 3]]                                                   # ground plane z = 0
+    ok_h = np.abs(np.linalg.det(Hm)) > 1e-12
+    Hinv = np.where(ok_h[..., None, None], np.linalg.inv(np.where(ok_h[..., None, None], Hm, np.eye(3))), np.nan)
+    centre = -np.einsum("btij,btj->bti", np.linalg.inv(np.where(ok_h[..., None, None], Pm[..., :3], np.eye(3))),
+                        Pm[..., 3])[..., :2]                                  # (B, T, 2) camera centre
+    feet = box_feet(inputs.context_box.astype(np.float64))                    # (B, N, T, 2)
+    hom = np.concatenate([feet, np.ones(feet.shape[:-1] + (1,))], axis=-1)
+    g = np.einsum("btij,bntj->bnti", Hinv, hom)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ground = g[..., :2] / g[..., 2:3]
+        sight = ground - centre[:, None]
+        dist = np.linalg.norm(sight, axis=-1, keepdims=True)
+        reach = np.array([_FOOT_REACH.get(k, _FOOT_REACH["pedestrian"]) for k in np.asarray(inputs.context_type).ravel()])
+        ground = ground + reach.reshape(B, N, 1, 1) * sight / dist
+    err = inputs.context_sensor.astype(np.float64) - ground
+    ok = (inputs.context_mask[:, :, None] & np.isfinite(err).all(-1) & (g[..., 2] > 0))[..., None]
+    err = np.where(ok, err, np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        per_agent = np.nanmedian(err, axis=2)                                  # (B, N, 2)
+        return np.nanmedian(per_agent, axis=1)                                 # (B, 2)
 
 
 def smooth_by_type(z: np.ndarray, types: np.ndarray, dt: float, every: int, r: float, q: dict[str, float],
@@ -233,24 +293,39 @@ def _factors(types: np.ndarray, motion: dict[str, Motion] | None, horizon: int, 
 
 
 def reference_predict(inputs: Inputs, truth: Truth, gps: GpsNoiseConfig, q: dict[str, float],
-                      motion: dict[str, Motion] | None = None) -> Prediction:
+                      motion: dict[str, Motion] | None = None, differential: frozenset[str] = frozenset()) -> Prediction:
     """The reference's prediction for windows with known cameras (``truth.camera_P`` not None).
 
     ``motion`` maps agent types (and :data:`ANY_TYPE`) to their :class:`Motion`
-    (:func:`choose_motion`); None: constant velocity for all.
+    (:func:`choose_motion`); None: constant velocity for all. ``differential``: the agent types
+    whose track is corrected by the context's shared GPS error first (:func:`context_offset`).
     """
     if truth.camera_P is None:
         raise ValueError("the true-camera reference needs the true camera")
-    return predict_with_cameras(inputs, truth.camera_P, gps, q, motion)
+    return predict_with_cameras(inputs, truth.camera_P, gps, q, motion, differential)
+
+
+def differential_offset(inputs: Inputs, P: np.ndarray, differential: frozenset[str] | bool) -> np.ndarray | None:
+    """:func:`context_offset` for the windows whose target type is in ``differential`` (every
+    window for True), NaN for the others; None where no window uses it."""
+    types = inputs.target_type
+    use = np.ones(len(types), bool) if differential is True else np.isin(types, sorted(differential or ()))
+    if not use.any():
+        return None
+    off = context_offset(inputs, P)
+    off[~use] = np.nan
+    return off
 
 
 def predict_with_cameras(inputs: Inputs, P: np.ndarray, gps: GpsNoiseConfig, q: dict[str, float],
-                         motion: dict[str, Motion] | None = None) -> Prediction:
+                         motion: dict[str, Motion] | None = None,
+                         differential: frozenset[str] = frozenset()) -> Prediction:
     """The reference's smoothing, motion and box rendering through the cameras ``P`` (B, T_obs +
     T_pred, 3, 4) of each window: the true ones for the reference, or a model's estimates (a
-    submission may reuse the reference's machinery with cameras of its own)."""
+    submission may reuse the reference's machinery with cameras of its own). ``differential``:
+    as :func:`reference_predict`'s."""
     T = inputs.target_sensor.shape[1]
-    smooth, vel = smooth_tracks(inputs, gps, q)
+    smooth, vel = smooth_tracks(inputs, gps, q, differential_offset(inputs, P[:, :T], differential))
     den = _kept_finite(_boxes(smooth, np.gradient(smooth, inputs.dt, axis=1), inputs.target_type, P[:, :T]),
                        inputs.image_size)
     factor = _factors(inputs.target_type, motion, inputs.horizon, inputs.dt)
@@ -263,11 +338,12 @@ def _candidate_key(m: Motion) -> str:
 
 
 def choose_motion(train: WindowSet, gps: GpsNoiseConfig, q: dict[str, float],
-                  candidates: tuple[Motion, ...] = CANDIDATES) -> dict[str, MotionChoice]:
+                  candidates: tuple[Motion, ...] = CANDIDATES, differential: bool = False) -> dict[str, MotionChoice]:
     """Per agent type of the training targets, the candidate with the reference's lowest mean
     training SUM (MSE-D + MSE-P against the training truth, through the training windows' true
     cameras); :data:`ANY_TYPE` holds the choice over all training windows, for types unseen in
     training. Ties go to the earlier (simpler) candidate. Only ``train`` is read.
+    ``differential``: every track corrected by the context's shared GPS error first.
     """
     if train.truth.camera_P is None:
         raise ValueError("the true-camera reference needs the training windows' true cameras to choose its motion")
@@ -275,8 +351,8 @@ def choose_motion(train: WindowSet, gps: GpsNoiseConfig, q: dict[str, float],
         raise ValueError("the true-camera reference needs training windows to choose its motion model")
     inputs, truth = train.inputs, train.truth
     T = inputs.target_sensor.shape[1]
-    smooth, vel = smooth_tracks(inputs, gps, q)
     P = truth.camera_P
+    smooth, vel = smooth_tracks(inputs, gps, q, differential_offset(inputs, P[:, :T], differential))
     den = _kept_finite(_boxes(smooth, np.gradient(smooth, inputs.dt, axis=1), inputs.target_type, P[:, :T]),
                        inputs.image_size)
     box_obs, box_future = truth.box_obs.astype(np.float64), truth.box_future.astype(np.float64)
@@ -305,33 +381,38 @@ Q_SCALES = (0.25, 1.0, 4.0)
 
 @dataclass(frozen=True)
 class ReferenceChoice:
-    """The reference's family member for one agent type: a process-noise scale and a motion,
-    chosen by the lowest mean SUM on ``split`` (``choice.train_sum`` is that split's SUM)."""
+    """The reference's family member for one agent type: a process-noise scale, a motion and
+    whether the track is corrected by the context's shared GPS error (``differential``), chosen
+    by the lowest mean SUM on ``split`` (``choice.train_sum`` is that split's SUM)."""
 
     q_scale: float
     choice: MotionChoice
     split: str
+    differential: bool = False
 
     def as_dict(self) -> dict[str, Any]:
-        return {**self.choice.motion.as_dict(), "q_scale": self.q_scale, "chosen_on": self.split,
+        return {**self.choice.motion.as_dict(), "q_scale": self.q_scale, "differential": self.differential,
+                "chosen_on": self.split,
                 f"{self.split}_sum": self.choice.train_sum, "n_windows": self.choice.n_windows,
                 "candidates": dict(self.choice.sums)}
 
 
 def choose_reference(train: WindowSet, val: WindowSet | None, gps: GpsNoiseConfig, q: dict[str, float],
                      scales: tuple[float, ...] = Q_SCALES) -> dict[str, ReferenceChoice]:
-    """Per agent type (and :data:`ANY_TYPE`), the process-noise scale of ``scales`` and the motion
-    candidate with the reference's lowest mean SUM on the val split through its true cameras
-    (the training split where there is no val split with cameras); ties to the first scale and
-    the simpler candidate."""
+    """Per agent type (and :data:`ANY_TYPE`), the process-noise scale of ``scales``, the motion
+    candidate and, where receivers share part of their GPS error (``gps.shared_sigma_m`` > 0),
+    the differential correction or none, with the reference's lowest mean SUM on the val split
+    through its true cameras (the training split where there is no val split with cameras); ties
+    to the plain track, the first scale and the simpler candidate."""
     on_val = val is not None and len(val) > 0 and val.truth.camera_P is not None
     pick, split = (val, "val") if on_val else (train, "train")
     best: dict[str, ReferenceChoice] = {}
-    for scale in scales:
-        chosen = choose_motion(pick, gps, {kind: v * scale for kind, v in q.items()})
-        for kind, c in chosen.items():
-            if kind not in best or c.train_sum < best[kind].choice.train_sum:
-                best[kind] = ReferenceChoice(float(scale), c, split)
+    for differential in (False, True) if float(gps.shared_sigma_m) > 0 else (False,):
+        for scale in scales:
+            chosen = choose_motion(pick, gps, {kind: v * scale for kind, v in q.items()}, differential=differential)
+            for kind, c in chosen.items():
+                if kind not in best or c.train_sum < best[kind].choice.train_sum:
+                    best[kind] = ReferenceChoice(float(scale), c, split, differential)
     return best
 
 

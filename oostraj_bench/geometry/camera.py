@@ -87,17 +87,42 @@ def camera_from_pose(
     return Camera(K=np.asarray(K, dtype=np.float64), R=R, t=t, width=int(width), height=int(height))
 
 
-def to_camera(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def intrinsics_matrix(fx: np.ndarray, fy: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> np.ndarray:
+    """Pinhole intrinsics (..., 3, 3) float64 (no skew) from focal lengths and principal points
+    (..., each) px; scalars give one (3, 3)."""
+    fx, fy, cx, cy = np.broadcast_arrays(*(np.asarray(v, np.float64) for v in (fx, fy, cx, cy)))
+    K = np.zeros(fx.shape + (3, 3))
+    K[..., 0, 0], K[..., 1, 1], K[..., 0, 2], K[..., 1, 2], K[..., 2, 2] = fx, fy, cx, cy, 1.0
+    return K
+
+
+def to_camera(points: np.ndarray, R: np.ndarray, t: np.ndarray, fixed_order: bool = False) -> np.ndarray:
     """World points (..., 3) to camera coordinates (..., 3), metres.
 
     ``R`` (3, 3) and ``t`` (3,) for one camera, or per row: ``R`` (M, 3, 3) and ``t`` (M, 3) for
     points (M, 3) or (M, P, 3).
+
+    ``fixed_order``: each coordinate as ``((r0 * x + r1 * y) + r2 * z) + t`` in separate IEEE
+    operations, the same bits on every machine (a BLAS or einsum kernel may fuse or reorder them
+    by CPU); the generators' exact float grid projects so.
     """
+    if fixed_order:
+        return _to_camera_fixed(np.asarray(points, dtype=np.float64), np.asarray(R, dtype=np.float64),
+                                np.asarray(t, dtype=np.float64))
     if R.ndim == 2:
         return points @ R.T + t
     if points.ndim == 2:
         return np.einsum("mij,mj->mi", R, points) + t
     return np.einsum("mij,mpj->mpi", R, points) + t[:, None, :]
+
+
+def _to_camera_fixed(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:func:`to_camera` in a fixed order of elementwise operations (no BLAS, no einsum)."""
+    if R.ndim == 3 and points.ndim == 3:   # (M, 3, 3) per row, points (M, P, 3)
+        R, t = R[:, None], t[:, None, :]
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    rows = [((R[..., k, 0] * x + R[..., k, 1] * y) + R[..., k, 2] * z) + t[..., k] for k in range(3)]
+    return np.stack(rows, axis=-1)
 
 
 def project_points(
@@ -146,16 +171,17 @@ def box_corners(
 
 
 def project_boxes(
-    corners: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray
+    corners: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, fixed_order: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bounding rectangles ``[x_min, y_min, w, h]`` (..., 4) px of projected 3D boxes (..., 8, 3).
 
     One camera (``R`` (3, 3), ``t`` (3,)) or one per box (``R`` (M, 3, 3), ``t`` (M, 3) for
     corners (M, 8, 3)). Boxes are not clipped to the image. A box with any corner at depth <= the near plane is NaN.
     Also returns the depth (...,) metres of each box's footprint centre (mean of bottom corners),
-    used to order agents front to back.
+    used to order agents front to back. ``fixed_order``: :func:`to_camera`'s (the bits the same on
+    every machine for the same inputs).
     """
-    cam = to_camera(np.asarray(corners, dtype=np.float64), R, t)
+    cam = to_camera(np.asarray(corners, dtype=np.float64), R, t, fixed_order=fixed_order)
     z = cam[..., 2]
     behind = np.any(z <= NEAR_PLANE_M, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -82,7 +82,8 @@ def _inside(box: np.ndarray) -> np.ndarray:
 
 def make_windows(n: int, seed: int, noise_m: float = 0.0, ego_bias_m: float = 0.0, odo_noise: float = 0.0,
                  rig: np.ndarray = RIG, parked: bool = False,
-                 target_ahead_m: tuple[float, float] = (25.0, 40.0)) -> tuple[WindowSet, np.ndarray]:
+                 target_ahead_m: tuple[float, float] = (25.0, 40.0),
+                 focal_range: tuple[float, float] | None = None) -> tuple[WindowSet, np.ndarray]:
     """``n`` windows with the camera ``rig`` (forward, height, pitch, yaw, focal) and their true
     ego world poses (n, L, 3).
 
@@ -90,13 +91,20 @@ def make_windows(n: int, seed: int, noise_m: float = 0.0, ego_bias_m: float = 0.
     offset of ``ego_bias_m`` in a seeded direction; the odometry a speed scale error, white noise
     and a gyro bias of the size ``odo_noise`` (fraction, m/s, rad/s x 0.1). ``parked``: the ego
     stands still. The target starts ``target_ahead_m`` ahead of the ego's last observed pose.
+    ``focal_range``: each window's camera its own focal length drawn in it and a principal point
+    8 px right of and 5 px above the centre, given to models (``inputs.camera_K``), as on v3.
     """
     rng = np.random.default_rng(seed)
     L = T_OBS + T_PRED
     ins = {k: [] for k in ("ts", "cs", "cb", "cm", "es", "eo", "ep", "bo", "bf", "wo", "wf", "P")}
     poses_all = []
     K = np.array([[rig[4], 0.0, W / 2], [0.0, rig[4], H / 2], [0.0, 0.0, 1.0]])
+    given = []
     for _ in range(n):
+        if focal_range is not None:
+            f = rng.uniform(*focal_range)
+            K = np.array([[f, 0.0, W / 2 + 8.0], [0.0, f, H / 2 - 5.0], [0.0, 0.0, 1.0]])
+            given.append(K)
         local, odo = _ego_path(rng, L, parked)
         phi, shift = rng.uniform(-np.pi, np.pi), rng.uniform(-500.0, 500.0, 2)
         pose = correct_poses(local, np.zeros(2), np.array([shift[0], shift[1], phi]))   # the world frame
@@ -147,7 +155,8 @@ def make_windows(n: int, seed: int, noise_m: float = 0.0, ego_bias_m: float = 0.
         target_sensor=a["ts"], target_sensor_nearest=a["ts"].copy(), target_type=np.full(n, "pedestrian", object),
         context_sensor=a["cs"], context_box=a["cb"], context_mask=a["cm"],
         context_type=np.where(a["cm"], "pedestrian", "").astype(object), dt=DT, horizon=T_PRED, image_size=(W, H),
-        window_id=ids, ego_sensor=a["es"], ego_odometry=a["eo"], ego_plan=a["ep"])
+        window_id=ids, ego_sensor=a["es"], ego_odometry=a["eo"], ego_plan=a["ep"],
+        camera_K=np.asarray(given, np.float32) if given else None)
     truth = Truth(
         box_obs=a["bo"], box_future=a["bf"], world_obs=a["wo"], world_future=a["wf"], camera_P=a["P"],
         reason=np.full(n, "masked", object), noise_rms=np.full(n, noise_m), scene_id=np.full(n, "hand", object),
@@ -452,3 +461,25 @@ def test_boxes_are_kept_where_a_target_can_be() -> None:
     assert out[0, 2] == W and out[0, 3] == 100.0 and out[0, 0] + W / 2 == pytest.approx(100.0 + 2000.0)
     centre = out[1, :2] + out[1, 2:] / 2
     assert centre[0] == 2 * W and centre[1] == -H and np.isfinite(out).all() and (out[2] == [0, 1, 2, 3]).all()
+
+
+def test_given_intrinsics_replace_the_learned_focal_length() -> None:
+    """Each window's camera with its own focal length (450-800 px) and an off-centre principal
+    point, given as ``inputs.camera_K`` (the v3 tasks): the fit learns the mount through them and
+    the future boxes are as good as with one camera; one learned focal length cannot be (planted:
+    ignoring ``camera_K`` in predict makes the ADE several times larger)."""
+    train, _ = make_windows(24, seed=1, focal_range=(450.0, 800.0))
+    test, _ = make_windows(12, seed=2, focal_range=(450.0, 800.0))
+    model = EgoPinhole(calib_windows=24)
+    model.fit(train)
+    assert model.uses_intrinsics
+    assert model.rig.height_m == pytest.approx(HEIGHT, abs=0.02)
+    assert math.degrees(model.rig.pitch_rad) == pytest.approx(3.0, abs=0.1)
+    given = _future_ade(model, test)
+    assert given < 3.0
+    blind = EgoPinhole(calib_windows=24)
+    blind.fit(replace(train, inputs=replace(train.inputs, camera_K=None)))
+    assert not blind.uses_intrinsics
+    assert _future_ade(blind, replace(test, inputs=replace(test.inputs, camera_K=None))) > 3 * given
+    with pytest.raises(ModelError, match="camera_K is None"):
+        model.predict(replace(test.inputs, camera_K=None))

@@ -97,13 +97,6 @@ NO_AVX512 = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
              "OPENCV_CPU_DISABLE": "AVX512F,AVX512-SKX,AVX512-CLX"}
 NO_AVX2 = {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
            "OPENCV_CPU_DISABLE": "AVX,AVX2,FMA3,FP16,AVX_VNNI,AVX512F,AVX512-SKX,AVX512-CLX"}
-#: The v3 minis whose bytes still move when every transcendental numpy function moves its result
-#: by an ulp (found at the end of issue 24's session; the CPU-dispatch settings above keep them):
-#: marked expected failures until the float grid covers what they add (a strict check: a task
-#: that becomes robust fails here until it is taken off).
-ULP_OPEN = frozenset({"synth-urban-static-v3-mini", "synth-urban-static-calib-v3-mini",
-                      "synth-urban-static-fixed-v3-mini", "synth-urban-ego-v3-mini"})
-
 #: Tasks on the float grid: they must also keep their bytes under ``--ulp-jitter``.
 GRIDDED = [t for t in MINIS if parse_config(read_task_config(REGISTRY.get(t))).task.float_grid]
 
@@ -173,10 +166,6 @@ def test_the_scene_is_the_same_bytes_on_every_cpu(scene: Scene, dispatch_digests
             jittered = scene.task in GRIDDED and digests[scene.task] != here
             continue
         assert digests[scene.task] == here, f"{scene.task} {scene.scene_id}: other bytes with {setting}"
-    if scene.task in ULP_OPEN:
-        if jittered:
-            pytest.xfail(f"{scene.task}: not yet robust to an ulp of every transcendental (issue 24, open)")
-        raise AssertionError(f"{scene.task}: now robust to the ulp jitter: take it off ULP_OPEN")
     assert not jittered, f"{scene.task} {scene.scene_id}: other bytes with ulp jitter"
 
 

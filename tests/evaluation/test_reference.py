@@ -17,6 +17,8 @@ from oostraj_bench.evaluation.reference import (
     REFERENCE_NAME,
     Motion,
     choose_motion,
+    choose_reference,
+    context_offset,
     motions,
     process_noise,
     reference_predict,
@@ -176,3 +178,49 @@ def test_the_motion_model_moves_the_future(synth) -> None:
                     for tau in (0.25, 32.0))
     gap = lambda a, b: np.abs(a[:, -1] - b[:, -1]).mean()   # noqa: E731
     assert gap(short, still.future_box) < gap(long_, still.future_box) < gap(default.future_box, still.future_box)
+
+
+def _shared_error_windows(base: WindowSet, n: int = 40, shared_m: float = 3.0, seed: int = 5) -> tuple[WindowSet, np.ndarray]:
+    """Walking targets with 4 context agents standing 8-20 m ahead of the camera; every receiver
+    of a window (target and context) off by the same seeded ``shared_m`` m offset, plus 0.3 m of
+    white noise each; boxes through the true cameras. Returns the windows and the offsets (n, 2)."""
+    ws = _hand_windows(base, "walk", n=n, seed=seed)
+    T = ws.inputs.target_sensor.shape[1]
+    rng = np.random.default_rng(seed + 1)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    offset = shared_m * np.column_stack([np.cos(ang), np.sin(ang)])
+    N = 4
+    pos = np.stack([rng.uniform(8, 20, (n, N)), rng.uniform(-5, 5, (n, N))], -1)      # (n, N, 2)
+    xy = np.broadcast_to(pos[:, :, None], (n, N, T, 2))
+    heading = rng.uniform(-np.pi, np.pi, (n, N, 1)) * np.ones((1, 1, T))
+    P = ws.truth.camera_P[:, :T]
+    box = np.stack([_project(xy[:, a], heading[:, a], P) for a in range(N)], axis=1)  # (n, N, T, 4)
+    ctx = xy + offset[:, None, None] + rng.normal(0, 0.3, (n, N, T, 2))
+    tgt = ws.truth.world_obs + offset[:, None] + rng.normal(0, 0.3, (n, T, 2))
+    inputs = replace(ws.inputs, target_sensor=tgt.astype(np.float32), target_sensor_nearest=tgt.astype(np.float32),
+                     context_sensor=ctx.astype(np.float32), context_box=box.astype(np.float32),
+                     context_mask=np.ones((n, N), bool), context_type=np.full((n, N), "pedestrian", object))
+    return WindowSet(inputs, ws.truth), offset
+
+
+def test_the_context_through_the_true_camera_gives_the_shared_gps_error(synth) -> None:
+    """The differential member: context agents' GPS less where their boxes say they stand, through
+    the true camera, is the error they share with the target (planted: without the foot reach,
+    or with the axes of the offset swapped, the estimate is off by more than the tolerance)."""
+    _, base = synth
+    ws, offset = _shared_error_windows(base)
+    T = ws.inputs.target_sensor.shape[1]
+    est = context_offset(ws.inputs, ws.truth.camera_P[:, :T])
+    assert np.nanmax(np.linalg.norm(est - offset, axis=1)) < 0.35
+    none = replace(ws.inputs, context_mask=np.zeros_like(ws.inputs.context_mask))
+    assert np.isnan(context_offset(none, ws.truth.camera_P[:, :T])).all()
+    gps = GpsNoiseConfig(sigma_white_m=0.3, sigma_bias_m=0.0, shared_sigma_m=3.0, rate_hz=10.0)
+    q = process_noise(ws, ws.inputs.dt)
+    plain = reference_predict(ws.inputs, ws.truth, gps, q)
+    corrected = reference_predict(ws.inputs, ws.truth, gps, q, differential=frozenset({"pedestrian"}))
+    err = lambda p: float(np.mean(np.abs(p.denoised_world - ws.truth.world_obs)))
+    assert err(corrected) < 0.3 * err(plain)
+    chosen = choose_reference(ws, ws, gps, q)
+    assert chosen["pedestrian"].differential and chosen["pedestrian"].as_dict()["differential"] is True
+    # without a shared error in the task's noise the family has no differential member
+    assert not choose_reference(ws, ws, replace(gps, shared_sigma_m=0.0), q)["pedestrian"].differential

@@ -33,7 +33,7 @@ from conftest import TINY_CONFIG
 #: pedestrians with a phone, the intrinsics in the inputs.
 V3_TINY = copy.deepcopy(TINY_CONFIG)
 V3_TINY["task"].update(name="tiny-v3-test", n_scenes=4, split_fractions=[0.5, 0.25, 0.25], world_transform=True,
-                       float_grid=True)
+                       float_grid=True, float_grid_exact=True)
 V3_TINY["sumo"].update(maps=3, map_grid_number=[2, 3], map_grid_length=[70.0, 110.0], map_irregular=0.0,
                        map_split=[0.34, 0.33, 0.33], pedestrian_period_s=1.0)
 V3_TINY["camera"] = {"placement": "continuous", "yaw_jitter_deg": 30.0, "mount_height_range_m": [4.0, 9.0],

@@ -15,6 +15,8 @@
 5. The Ray backend with 2 workers against 1 worker on 12 scenes, Ray start-up included (target >= 1.6x).
 6. Peak memory of generating 4x more scenes (target: within 10% of the smaller run).
 7. The float grid's share of generating one moving-camera scene (target <= 5%).
+8. Where a v3 scene's scenario build goes: netgenerate (what reusing a map's network would save)
+   against the seeded demand (randomTrips.py, duarouter), beside bare stepping.
 
 Run: ``make bench`` (or ``python benchmarks/run.py``).
 """
@@ -249,7 +251,49 @@ def bench_float_grid(task: str = "synth-urban-ego-v2-mini") -> dict[str, float]:
     return {"task": task, "generate_s": t5 - t0, "rounding_s": rounding, "share": rounding / (t5 - t0)}
 
 
+def bench_scenario_build(task: str = "synth-urban-static-v3-mini", n_scenes: int = 3) -> dict[str, float]:
+    """Where a v3 scene's scenario build goes (issue 24: build each map once and reuse it): for the
+    first ``n_scenes`` scenes of ``task``, on their maps' networks, ``netgenerate`` alone
+    (:func:`build_network`, what reusing a map's network would save per scene) against the whole
+    build (:func:`build_scenario`: the network, then ``randomTrips.py`` for the four demand
+    streams, ``duarouter`` routing the vehicles: seeded per scene, not reusable), and bare libsumo
+    stepping of the built scenario (seconds, summed)."""
+    import dataclasses
+
+    from oostraj_bench.data.tasks import read_task_config
+    from oostraj_bench.evaluation.catalogue import default_registry
+    from oostraj_bench.generators.pipeline import draw_task
+    from oostraj_bench.generators.scene_tables import scene_draw
+    from oostraj_bench.generators.sumo_grid import step_bare
+    from oostraj_bench.generators.sumo_scenario import build_network, build_scenario
+    from oostraj_bench.generators.task_config import parse_config
+
+    cfg, _ = draw_task(parse_config(read_task_config(default_registry().get(task))))
+    t = {"network": 0.0, "build": 0.0, "bare": 0.0}
+    for k, i in enumerate([0] + list(range(n_scenes))):   # scene 0 once untimed: one-time costs
+        draw = scene_draw(cfg, i)
+        scene = dataclasses.replace(cfg.scene, **draw.network) if draw.network else cfg.scene
+        with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
+            t0 = time.perf_counter()
+            build_network(scene, draw.sim_seed, Path(a))
+            t1 = time.perf_counter()
+            files = build_scenario(scene, draw.sim_seed, Path(b))
+            t2 = time.perf_counter()
+            step_bare(files, scene, draw.sim_seed)
+            t3 = time.perf_counter()
+        if k:
+            t["network"] += t1 - t0
+            t["build"] += t2 - t1
+            t["bare"] += t3 - t2
+    return {"task": task, "scenes": n_scenes, **{f"{k}_s": v for k, v in t.items()},
+            "network_share": t["network"] / t["build"]}
+
+
 def main() -> None:
+    b = bench_scenario_build()
+    print(f"scenario    {b['scenes']} {b['task']} scenes: build {b['build_s']:.2f} s, of which netgenerate "
+          f"{b['network_s']:.2f} s = {100 * b['network_share']:.1f}% (what reusing each map's network saves; "
+          f"the rest is the seeded demand: randomTrips.py x4 and duarouter); bare libsumo stepping {b['bare_s']:.2f} s")
     g = bench_generation()
     print(f"generation  {g['scenes']} mini scenes, {g['frames']} frames: scenario build {g['build_s']:.2f} s, "
           f"bare libsumo stepping {g['bare_s']:.2f} s, recording {g['record_s']:.2f} s, camera + visibility + "

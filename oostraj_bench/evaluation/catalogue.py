@@ -63,7 +63,7 @@ _V3 = (
     *_v3("synth-urban-static-v3",
          "SUMO street networks (24 maps; val/test scenes on maps no training scene uses), a pole camera beside a "
          "street through a per-scene rig (height, pitch, roll, focal length; the intrinsics given), per-scene world "
-         "frames, GPS error shared by nearby receivers, half the pedestrians with a phone; 55 test cameras"),
+         "frames, GPS error shared by nearby receivers, half the pedestrians with a phone; 61 test cameras"),
     *_v3("synth-urban-static-fixed-v3",
          "the paper's regime: every scene, train and test alike, seen by the same pole and rig on one grid; the v3 "
          "sensors; fixed-camera (exempt from the distinct-camera rule, which it exists to break)", fixed_camera=True),

@@ -34,8 +34,8 @@ check-identities: $(STAMP)
 
 # The demo, in two acts (baselines/configs/demo.toml, fits side by side on both cores):
 # 1. a camera per scene (synth-urban-static-v3-mini): reading a camera from a handful of pairs,
-# geometry (CalibratedPinhole, RigPose) comes near the true-camera reference and the learned models
-# sit at the floor; 2. one fixed camera for every scene (the paper's regime,
+# geometry (CalibratedPinhole, RigPose) is well below the floors, though far from the true-camera
+# reference, and the learned models sit at the floor; 2. one fixed camera for every scene (the paper's regime,
 # synth-urban-static-fixed-v3-mini): OOSTraj and a vanilla GRU with the paper's inputs learn the
 # camera by heart. Then a small OOSTraj is trained, kept as a checkpoint and scored from it, and
 # the board is printed.

@@ -420,8 +420,8 @@ class EgoPinhole:
         world = polynomial_smooth(inputs.target_sensor.astype(np.float64), self.smooth_degree)
         v = linear_velocity(world, dt, self.velocity_window)
         future = extrapolate(world[:, -1], v, Tp, dt)
-        given = None if self._given_intrinsics(inputs) is None else inputs.camera_K
-        K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size, given)
+        K, R, t = ego_cameras(path, self.rig.as_array(), inputs.image_size,
+                              inputs.camera_K if self.uses_intrinsics else None)
         box = track_boxes(world, future, v, inputs.target_type, K, R, t, dt, inputs.image_size)
         return Prediction(denoised_box=box[:, :T], future_box=box[:, T:], denoised_world=world)
 

@@ -135,13 +135,14 @@ def evaluate_reference(task: TaskData, seed: int = 0, n_boot: int = 1000, bootst
         q = {kind: float(given["process_noise"]) for kind in types}
         choice = choose_motion(task.train, gps, q)
         motion, family = motions(choice), {kind: c.as_dict() for kind, c in choice.items()}
+        differential: frozenset[str] = frozenset()
     else:   # the family: each type's smoother scale and motion, chosen on val
         q0 = process_noise(task.train, task.test.inputs.dt)
         chosen = choose_reference(task.train, task.val, gps, q0)
         q = {kind: q0[kind] * chosen[kind].q_scale if kind in chosen else q0[kind] for kind in q0}
         motion = {kind: c.choice.motion for kind, c in chosen.items()}
         family = {kind: c.as_dict() for kind, c in chosen.items()}
-    differential = frozenset(kind for kind, c in (chosen.items() if not given else ()) if c.differential)
+        differential = frozenset(kind for kind, c in chosen.items() if c.differential)
     w1, c1 = time.perf_counter(), time.process_time()
     pred = validate_prediction(reference_predict(task.test.inputs, task.test.truth, gps, q, motion, differential),
                                task.test.inputs, "reference")

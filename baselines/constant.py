@@ -72,6 +72,18 @@ def _constant_prediction(box: np.ndarray, inputs: Inputs) -> Prediction:
                       future_box=np.repeat(box[:, None, :], Tp, axis=1))
 
 
+def mean_boxes(train: WindowSet, model: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The training windows' mean true target box (4,) px over all their frames (observation and
+    future), overall and per target agent type; ``model`` names the caller in the error raised
+    where the split has no finite target box."""
+    boxes = np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1)   # (B, T + Tp, 4)
+    types = train.inputs.target_type
+    overall = _mean_box(boxes)
+    if not np.isfinite(overall).all():
+        raise ValueError(f"{model}: the training split has no finite target box")
+    return overall, {str(k): _mean_box(boxes[types == k]) for k in sorted(set(types.tolist()))}
+
+
 class MeanBox:
     """Floor: the training split's mean target box per agent type, on every frame.
 
@@ -86,12 +98,7 @@ class MeanBox:
 
     def fit(self, train: WindowSet, val: WindowSet | None = None) -> None:
         """Mean true box (4,) px per target type over the training windows' 200 frames."""
-        boxes = np.concatenate([train.truth.box_obs, train.truth.box_future], axis=1)   # (B, T + Tp, 4)
-        types = train.inputs.target_type
-        self.overall = _mean_box(boxes)
-        if not np.isfinite(self.overall).all():
-            raise ValueError("MeanBox: the training split has no finite target box")
-        self.per_type = {str(k): _mean_box(boxes[types == k]) for k in sorted(set(types.tolist()))}
+        self.overall, self.per_type = mean_boxes(train, "MeanBox")
 
     def predict(self, inputs: Inputs) -> Prediction:
         if self.overall is None:

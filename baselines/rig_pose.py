@@ -55,6 +55,7 @@ from oostraj_bench.geometry.camera import box_feet, intrinsics_matrix
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.errors import ConfigError, ModelError
 
+from oostraj_bench.baselines.constant import mean_boxes
 from oostraj_bench.baselines.ego_pinhole import check_ego_inputs
 from oostraj_bench.baselines.kalman import fix_interval
 from oostraj_bench.baselines.pose_gls import MISSING_VAR, LagCovariance, PointGroup, gls_pose, lag_covariance, rotate
@@ -171,6 +172,9 @@ class RigPose:
         #: The mount and timing of a moving-camera task (:class:`baselines.rig_pose_ego.MovingRig`;
         #: None on a static camera).
         self.moving = None
+        #: Per agent type (and ``ANY_TYPE``), the training split's mean target box (4,) px: the
+        #: prediction of a window whose context gives no pose (the same alone and in any batch).
+        self.fallback_box: dict[str, np.ndarray] = {}
 
     # --- fit ---------------------------------------------------------------------------------
 
@@ -182,6 +186,8 @@ class RigPose:
         P = np.asarray(P, np.float64)
         moving = not np.allclose(P[:, :1], P, rtol=1e-5, atol=1e-3)
         T = train.inputs.target_sensor.shape[1]
+        overall, per_type = mean_boxes(train, "RigPose")
+        self.fallback_box = {**per_type, ANY_TYPE: overall}
         cams = decompose_cameras(P[:, :T].reshape(-1, 3, 4) if moving else P[:, 0])
         med = {k: float(np.median(v)) for k, v in cams.items()}
         self.K = np.array([[med["fx"], 0.0, med["cx"]], [0.0, med["fy"], med["cy"]], [0.0, 0.0, 1.0]])
@@ -404,6 +410,7 @@ class RigPose:
                  "moving": None if self.moving is None else moving_state(self.moving),
                  "gps_cov": None if self.gps_cov is None else dataclasses.asdict(self.gps_cov),
                  "foot_var": self.foot_var,
+                 "fallback_box": {k: v.tolist() for k, v in self.fallback_box.items()},
                  "motion": {k: m.as_dict() for k, m in self.motion.items()},
                  "mode_table": {k: [[m.as_dict(), p] for m, p in v] for k, v in self.mode_table.items()}}
         (Path(directory) / "model.json").write_text(json.dumps(state, indent=1, sort_keys=True) + "\n", encoding="utf-8")
@@ -430,6 +437,9 @@ class RigPose:
             self.gps_cov = None if cov is None else LagCovariance(tuple(float(v) for v in cov["table"]),
                                                                   float(cov["log_scale"]), float(cov["slope"]))
             self.foot_var = {str(k): float(v) for k, v in st.get("foot_var", {}).items()}
+            # absent from checkpoints written before it existed: such a one refuses a window without a pose
+            self.fallback_box = {str(k): np.array(v, np.float64).reshape(4)
+                                 for k, v in st.get("fallback_box", {}).items()}
             self.moving = None if moving is None else moving_from_state(moving, self.K)
             self.motion = {str(k): Motion(v["model"], v["tau_s"]) for k, v in st["motion"].items()}
             self.mode_table = {str(k): [(Motion(m["model"], m["tau_s"]), float(p)) for m, p in v]
@@ -447,8 +457,25 @@ class RigPose:
         else:
             pose = self.fit_poses(inputs)
         missing = ~np.isfinite(pose).all(1)
-        if missing.any():   # no context fit: the median camera of the others (rare; a floor-like guess)
-            pose[missing] = np.nanmedian(pose, axis=0) if (~missing).any() else 0.0
+        pose[missing] = 0.0   # no context fit: any camera here; its boxes are replaced below
+        pred = self._predict_static(inputs, pose)
+        return self._fallback(pred, inputs, missing) if missing.any() else pred
+
+    def _fallback(self, pred: Prediction, inputs: Inputs, missing: np.ndarray) -> Prediction:
+        """``pred`` with the windows ``missing`` (B,) bool (no context fit) given the training mean
+        box of their type on every frame and mode: what each window gets depends on it alone."""
+        if not self.fallback_box:
+            raise ModelError("RigPose: this checkpoint has no fallback box for a window without a context fit "
+                             "(written before it existed): fit the model again")
+        box = np.array([self.fallback_box.get(str(t), self.fallback_box[ANY_TYPE])
+                        for t in inputs.target_type[missing]], np.float64).reshape(-1, 1, 4)
+        den, fut = pred.denoised_box.copy(), pred.future_box.copy()
+        den[missing] = box
+        fut[missing] = box[:, None] if fut.ndim == 4 else box
+        return dataclasses.replace(pred, denoised_box=den, future_box=fut)
+
+    def _predict_static(self, inputs: Inputs, pose: np.ndarray) -> Prediction:
+        """The boxes through the cameras of the poses ``pose`` (B, 3) ``(x, y, yaw)`` (m, m, rad)."""
         P = projections(pose, self.intrinsics(inputs), self.height_m, self.pitch, self.roll)
         L = inputs.target_sensor.shape[1] + inputs.horizon
         P = np.broadcast_to(P[:, None], (len(P), L, 3, 4))

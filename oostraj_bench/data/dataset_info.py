@@ -17,7 +17,7 @@ from oostraj_bench.infra.provenance import describe
 from oostraj_bench.geometry.camera_separation import closest, pose_of
 from oostraj_bench.data.schema import CAMERA_ROTATION
 from oostraj_bench.data.storage import Dataset
-from oostraj_bench.data.windows import build_windows
+from oostraj_bench.data.windows import window_census
 
 
 def _col(table, name: str) -> np.ndarray:
@@ -115,11 +115,7 @@ def dataset_info(ds: Dataset) -> dict[str, Any]:
     windows: dict[str, Any] = {}
     for split in ("train", "val", "test"):
         scenes = ds.meta.splits[split]
-        w = build_windows(ds, split, spec, seed)
-        reasons, counts = np.unique(w.truth.reason.astype(str), return_counts=True)
-        windows[split] = {"scenes": len(scenes), "windows": len(w),
-                          "scenes_with_windows": int(len(np.unique(w.truth.scene_id.astype(str)))),
-                          "reasons": {str(r): int(c) for r, c in zip(reasons, counts)}}
+        windows[split] = {"scenes": len(scenes), **window_census(ds, split, spec, seed)}
     speeds = agent_speeds(ds)
     return {
         "name": ds.meta.name,

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -363,6 +364,25 @@ def count_windows(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> int:
     how = _Cutting.of(ds, split, spec, seed)
     return sum(len(_cut_scene(sc, k, how).s)
                for k, _, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + how.history))
+
+
+def window_census(ds: Dataset, split: str, spec: WindowSpec, seed: int) -> dict[str, Any]:
+    """What :func:`build_windows` would cut from ``split``, counted scene by scene without gathering
+    any window's arrays (memory: one dense scene): ``{"windows": n, "scenes_with_windows": m,
+    "reasons": {reason: count}}``, the reasons as ``Truth.reason`` gives them."""
+    how = _Cutting.of(ds, split, spec, seed)
+    n = with_windows = 0
+    reasons: dict[str, int] = {}
+    for k, _, sc in dense_scenes(ds, ds.meta.splits[split], spec.t_obs + spec.t_pred + how.history):
+        cut = _cut_scene(sc, k, how)
+        if not len(cut.s):
+            continue
+        n, with_windows = n + len(cut.s), with_windows + 1
+        why = (np.full(len(cut.s), "masked", dtype=object) if spec.protocol == "masked"
+               else reasons_of(sc, cut.target, cut.s, spec.t_obs, how.max_occlusion))
+        for r, c in zip(*np.unique(why.astype(str), return_counts=True)):
+            reasons[str(r)] = reasons.get(str(r), 0) + int(c)
+    return {"windows": n, "scenes_with_windows": with_windows, "reasons": dict(sorted(reasons.items()))}
 
 
 def check_task_windows(ds: Dataset, spec: WindowSpec, seed: int) -> int:

@@ -157,6 +157,33 @@ def test_each_window_is_predicted_on_its_own(windows, fitted: RigPose) -> None:
     np.testing.assert_allclose(one.future_prob[0], whole.future_prob[2], atol=1e-12)
 
 
+def test_a_window_without_a_pose_gets_the_training_mean_box_alone_and_in_any_batch(windows, fitted: RigPose,
+                                                                                    tmp_path) -> None:
+    """A window whose context gives no pose is predicted from what fit learned alone (its type's
+    mean training box), never from the other windows of its batch: the same alone, among the
+    test windows, and among windows that stand elsewhere; a checkpoint keeps the box."""
+    test = windows[1].inputs
+    blind = replace(test, context_mask=np.zeros_like(test.context_mask))
+    assert np.isnan(fitted.fit_poses(take_windows(blind, np.array([0])))).all()
+    alone = fitted.predict(take_windows(blind, np.array([0])))
+    truth = windows[0].truth
+    mean = np.concatenate([truth.box_obs, truth.box_future], axis=1)[windows[0].inputs.target_type == test.target_type[0]]
+    np.testing.assert_allclose(alone.denoised_box[0], np.broadcast_to(mean.reshape(-1, 4).astype(np.float64).mean(0), (SPEC.t_obs, 4)))
+    assert alone.future_box.shape[1] == 6 and np.allclose(alone.future_box[0], alone.denoised_box[0, :1])
+    moved = replace(test, context_sensor=test.context_sensor + 40.0, target_sensor=test.target_sensor + 40.0)
+    for others in (test, moved):
+        batch = take_windows(others, np.arange(len(others)))
+        batch = replace(batch, **{k: np.concatenate([getattr(blind, k)[:1], getattr(batch, k)[1:]])
+                                  for k in ("context_mask", "context_sensor", "target_sensor")})
+        whole = validate_prediction(fitted.predict(batch), batch, "RigPose")
+        np.testing.assert_array_equal(whole.denoised_box[0], alone.denoised_box[0])
+        np.testing.assert_array_equal(whole.future_box[0], alone.future_box[0])
+    fitted.save(tmp_path)
+    again = RigPose()
+    again.load(tmp_path)
+    np.testing.assert_array_equal(again.predict(take_windows(blind, np.array([0]))).future_box, alone.future_box)
+
+
 def test_projections_put_the_camera_where_the_pose_says() -> None:
     K = intrinsics(500.0, 500.0, 640.0, 360.0)
     P = projections(np.array([[3.0, -2.0, 0.4]]), K, 5.0, math.radians(15.0), 0.0)

@@ -15,7 +15,7 @@ from oostraj_bench.infra.errors import ConfigError, DataError
 from oostraj_bench.infra.config import from_dict
 from oostraj_bench.data.storage import read_dataset
 from oostraj_bench.data.samples import Inputs, Truth, WindowSpec, opaque_window_ids
-from oostraj_bench.data.windows import build_windows, check_task_windows
+from oostraj_bench.data.windows import build_windows, check_task_windows, window_census
 from oostraj_bench.data.leakage import leak_violations
 
 SPEC = WindowSpec(t_obs=20, t_pred=10, stride=10, max_context=3, min_context=2)
@@ -353,3 +353,17 @@ def test_examples_are_picked_from_the_readable_keys(synth_path: Path) -> None:
     again = example_payload(w.truth.box_obs[order], w.truth.box_future[order], None, w.subset(order).inputs,
                             w.subset(order).truth, n=3)
     assert [e["window"] for e in again] == [e["window"] for e in ex]
+
+
+def test_the_window_census_counts_what_build_windows_cuts(synth_path: Path, tiny_dataset: Path) -> None:
+    """``oostraj info``'s counts come from the census, which gathers no window's arrays: the same
+    number of windows, scenes with windows and reasons as the windows themselves, per split."""
+    masked = dataclasses.replace(SPEC, protocol="masked")
+    for path, spec in ((synth_path, SPEC), (synth_path, masked), (tiny_dataset, SPEC)):
+        ds = read_dataset(path)
+        for split in ("train", "val", "test"):
+            w = build_windows(ds, split, spec, seed=1)
+            why, n = np.unique(w.truth.reason.astype(str), return_counts=True)
+            assert window_census(ds, split, spec, seed=1) == {
+                "windows": len(w), "scenes_with_windows": len(set(w.truth.scene_id.tolist())),
+                "reasons": {str(r): int(c) for r, c in zip(why, n)}}, (path.name, spec.protocol, split)

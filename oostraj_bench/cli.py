@@ -287,10 +287,14 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 def _cmd_migrate(args: argparse.Namespace) -> int:
     from oostraj_bench.infra.errors import DataError
-    from oostraj_bench.migrate import migrate_dataset, migrate_records
+    from oostraj_bench.migrate import migrate_dataset, migrate_records, rename_records
 
     if args.results and not Path(args.results).is_dir():
         raise DataError(f"--results {args.results}: results directory not found")
+    if not args.dataset and not args.record_names:
+        raise ConfigError("migrate: give dataset directories, or --results DIR --record-names")
+    if args.record_names and not args.results:
+        raise ConfigError("--record-names: needs --results DIR")
     for ds in args.dataset:
         mig = migrate_dataset(ds, dry_run=args.dry_run)
         state = ("would rewrite to" if args.dry_run else "rewrote to") if mig.rewrote_dataset else "already at"
@@ -300,6 +304,10 @@ def _cmd_migrate(args: argparse.Namespace) -> int:
             moved = migrate_records(args.results, mig, dry_run=args.dry_run)
             print(f"{args.results}: {len(moved)} records of {mig.task} moved from {mig.old[:12]} to {mig.new[:12]}"
                   + (" [dry run]" if args.dry_run else ""))
+    if args.record_names:
+        renamed = rename_records(args.results, dry_run=args.dry_run)
+        print(f"{args.results}: {len(renamed)} records given the file name that carries their model"
+              + (" [dry run]" if args.dry_run else ""))
     return 0
 
 

@@ -243,9 +243,11 @@ def _score(s: argparse.ArgumentParser) -> None:
 
 
 def _migrate(s: argparse.ArgumentParser) -> None:
-    s.add_argument("dataset", nargs="+", help="dataset directories")
+    s.add_argument("dataset", nargs="*", help="dataset directories")
     s.add_argument("--results", action=StoreOnce, help="a directory of result records: rewrite those of these "
                    "datasets' old identity")
+    s.add_argument("--record-names", action="store_true", help="give every record in --results the file name "
+                   "that carries its model (records written before the model was part of their identity)")
     s.add_argument("--dry-run", action="store_true", help="say what would change, change nothing")
 
 

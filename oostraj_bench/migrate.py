@@ -1,4 +1,5 @@
-"""Migrating datasets and result records from identity v1 to identity v2.
+"""Migrating datasets and result records: from identity v1 to identity v2, and records to the file
+names that carry their model.
 
 Identity v1 (:func:`~oostraj_bench.data.identity.legacy_identity`) hashed the Parquet bytes only, so
 two datasets with the same tables and different metadata (another name, swapped splits, another
@@ -77,3 +78,29 @@ def migrate_records(results: str | Path, mig: Migration, dry_run: bool = False) 
                 os.unlink(p)
         moved.append((p, target))
     return moved
+
+
+def rename_records(results: str | Path, dry_run: bool = False) -> list[tuple[Path, Path]]:
+    """Give every valid record in ``results`` its current file name (:meth:`ResultRecord.filename`:
+    since record identity covers the model, the digest in the name is of the model and its config,
+    not the config alone); the bytes are kept. Return (old path, new path) of each record moved.
+    Unreadable files are left untouched; a record whose new name is taken by a file with other
+    bytes is one :class:`DataError` naming both, raised before anything is moved."""
+    d = Path(results)
+    if not d.is_dir():
+        raise DataError(f"{d}: results directory not found")
+    moves = []
+    for p in sorted(d.glob("*.json")):
+        try:
+            target = d / read_record(p).filename()
+        except DataError:
+            continue
+        if target == p:
+            continue
+        if target.exists() and target.read_bytes() != p.read_bytes():
+            raise DataError(f"{p}: its current name {target.name} is taken by another record: nothing moved")
+        moves.append((p, target))
+    if not dry_run:
+        for old, new in moves:
+            os.replace(old, new)
+    return moves

@@ -537,3 +537,29 @@ def test_a_record_the_disk_refuses_is_one_line(tiny_dataset: Path, tmp_path: Pat
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "not written: File too large" in proc.stderr
     assert not res.exists() or not list(res.iterdir()), list(res.iterdir())
+
+
+def test_a_record_never_replaces_another_models_under_the_same_name(home: Path, tiny_dataset: Path, capsys) -> None:
+    """``evaluate --model MeanBox --name RigPose`` once replaced RigPose's record (the file name
+    held the name, not the model). The model is in the record's identity: the two records lie side
+    by side, the board shows both rows, each labelled with its model; and records written under
+    the old names are given the new ones by ``oostraj migrate --record-names``, bytes unchanged."""
+    res = home / "results"
+    for model in ("baselines.constant:SensorConstant", "baselines.constant:MeanBox"):
+        code, _, err = evaluate(capsys, tiny_dataset, res, model, "--name", "RigPose")
+        assert code == 0, err
+    recs = [read_record(p) for p in sorted(res.glob("*.json"))]
+    assert sorted(r.model for r in recs) == ["baselines.constant:MeanBox", "baselines.constant:SensorConstant"]
+    assert len({r.score.metrics["sum"].mean for r in recs}) == 2   # two models, two figures
+    code, out, _ = run(capsys, "leaderboard", "--results", str(res))
+    assert code == 0
+    assert "RigPose [baselines.constant:MeanBox]" in out and "RigPose [baselines.constant:SensorConstant]" in out
+    p = sorted(res.glob("*.json"))[0]   # the name one record had before the model joined the digest
+    before = p.read_bytes()
+    stale = p.with_name(p.name.replace(p.name.split("__")[2], read_record(p).config_hash()))
+    p.rename(stale)
+    code, out, _ = run(capsys, "migrate", "--results", str(res), "--record-names")
+    assert code == 0 and "1 records given the file name" in out
+    assert not stale.exists() and p.read_bytes() == before
+    code, _, err = run(capsys, "migrate", "--record-names")
+    assert code != 0 and "--record-names: needs --results DIR" in err

@@ -214,10 +214,18 @@ class Board:
         return f"{self.task}-{self.task_hash[:12]}" if self.several else self.task
 
 
+def _label(name: str, model: str, config: str, models: bool, configs: bool) -> str:
+    """A row's label: its name, with its model where the name is taken by several models on the
+    table, and its config hash where that model runs with several configs."""
+    marks = ([model] if models else []) + ([f"config {config}"] if configs else [])
+    return f"{name} [{', '.join(marks)}]" if marks else name
+
+
 def group_rows(records: list[ResultRecord]) -> list[Board]:
     """Records grouped by (task, data hash) into tables, then by (name, model, config hash) into
-    rows; rows sorted by SUM. Records of different data never share a table or a row, and one
-    model run with two configs gives two rows (labelled with their config hash)."""
+    rows; rows sorted by SUM. Records of different data never share a table or a row; two models
+    under one name give two rows (labelled with their model), and one model run with two configs
+    gives two rows (labelled with their config hash)."""
     by: dict[tuple[str, str], dict[tuple[str, str, str], list[ResultRecord]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         by[(r.task, r.task_hash)][(r.name, r.model, r.config_hash())].append(r)
@@ -227,11 +235,12 @@ def group_rows(records: list[ResultRecord]) -> list[Board]:
     out = []
     for (task, h) in sorted(by):
         groups = by[(task, h)]
-        n_cfg = defaultdict(int)
+        n_cfg, n_models = defaultdict(int), defaultdict(set)
         for (n, m, _) in groups:
             n_cfg[(n, m)] += 1
+            n_models[n].add(m)
         rows = [Row(n, m, any(x.reference for x in rs), sorted(rs, key=lambda x: x.seed), c,
-                    f"{n} [config {c}]" if n_cfg[(n, m)] > 1 else n)
+                    _label(n, m, c, len(n_models[n]) > 1, n_cfg[(n, m)] > 1))
                 for (n, m, c), rs in groups.items()]
         rows.sort(key=lambda row: (np.nan_to_num(row.value("sum")[0], nan=np.inf), row.label))
         out.append(Board(task, h, rows, per_task[task] > 1))

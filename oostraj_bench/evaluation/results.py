@@ -1,4 +1,4 @@
-"""Result records: one JSON file per (task, data hash, model, config, seed), written atomically.
+"""Result records: one JSON file per (task, data hash, name, model, config, seed), written atomically.
 
 The leaderboard is rendered from these records alone.
 """
@@ -16,7 +16,7 @@ from typing import Any
 from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.infra.atomic import write_text_atomic
 from oostraj_bench.infra.errors import DataError
-from oostraj_bench.infra.names import check_task_name, slugify
+from oostraj_bench.infra.names import canonical_model, check_task_name, slugify
 
 RECORD_VERSION = 1
 
@@ -43,8 +43,8 @@ class ResultRecord:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def filename(self) -> str:
-        """``{task}__{name}__{config digest}__{data hash}__seed{seed}.json`` (safe characters only)."""
-        return record_filename(self.task, self.name, self.config, self.seed, self.task_hash)
+        """``{task}__{name}__{model and config digest}__{data hash}__seed{seed}.json`` (safe characters only)."""
+        return record_filename(self.task, self.name, self.model, self.config, self.seed, self.task_hash)
 
     def config_hash(self) -> str:
         """The first 8 hex digits of the sha256 of the model config's canonical JSON."""
@@ -68,13 +68,23 @@ def config_digest(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:8]
 
 
-def record_filename(task: str, name: str, config: dict[str, Any], seed: int, task_hash: str) -> str:
-    """The file name of the record of (task, name, config, seed) on the data ``task_hash``.
+def model_digest(model: str, config: dict[str, Any]) -> str:
+    """8 hex digits identifying a model and its config: the sha256 of the canonical JSON of
+    ``{"config": config, "model": canonical_model(model)}``."""
+    text = json.dumps({"config": config, "model": canonical_model(model)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
-    The data hash is in the name, so that a record for other data never overwrites this one.
+
+def record_filename(task: str, name: str, model: str, config: dict[str, Any], seed: int, task_hash: str) -> str:
+    """The file name of the record of (task, name, model, config, seed) on the data ``task_hash``.
+
+    The data hash is in the name, so that a record for other data never overwrites this one; the
+    model with its config (:func:`model_digest`), so that a record of another model given a name
+    already taken is written beside that one's, never over it.
     """
     check_task_name(task, "record: task")
-    return f"{task}__{slugify(name)}__{config_digest(config)}__{slugify(task_hash[:12])}__seed{int(seed)}.json"
+    return (f"{task}__{slugify(name)}__{model_digest(model, config)}__{slugify(task_hash[:12])}"
+            f"__seed{int(seed)}.json")
 
 
 _NUMBER_LIST = re.compile(r"\[[-0-9.eEinfaNIy,\s]*\]")

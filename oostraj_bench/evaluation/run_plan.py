@@ -186,7 +186,7 @@ def plan_jobs(plan: Plan, results: str | Path, hashes: dict[str, str], data: dic
             if only and m.name not in only:
                 continue
             for seed in plan.seeds_of(m):
-                path = Path(results) / record_filename(task_id, m.name, m.config, seed, hashes[task_id])
+                path = Path(results) / record_filename(task_id, m.name, m.model, m.config, seed, hashes[task_id])
                 ck = (checkpoint_dir(checkpoints, task_id, m.name)
                       if checkpoints is not None and keep and m.name in keep and seed == KEPT_SEED else None)
                 missing = ck is not None and not has_checkpoint(ck, hashes[task_id], m.model, dict(m.config), seed)

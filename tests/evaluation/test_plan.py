@@ -287,7 +287,7 @@ def test_a_record_for_other_data_does_not_count_as_done(data: Path, tmp_path: Pa
     assert {r.task_hash for r in read_records(alone)[0]} == {h, other.task_hash}
     # ... and one whose hash differs past the 12 digits the file name keeps, at this record's very path, is redone
     late = h[:12] + ("0" if h[12] != "0" else "1") + h[13:]
-    assert record_filename(TASK, "Floor", {}, 0, late) == path.name
+    assert record_filename(TASK, "Floor", "baselines.constant:MeanBox", {}, 0, late) == path.name
     raw = json.loads(path.read_text())
     raw["task_hash"] = late
     path.write_text(json.dumps(raw))

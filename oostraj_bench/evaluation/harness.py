@@ -24,6 +24,7 @@ from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.names import canonical_model
 from oostraj_bench.evaluation.protocol import validate_prediction
 from oostraj_bench.evaluation.controls import CONTROL_SUFFIX, apply_control, check_control
+from oostraj_bench.evaluation.digests import checkpoint_digest, prediction_digest
 from oostraj_bench.evaluation.examples import example_payload
 from oostraj_bench.evaluation.reference import (REFERENCE_MODEL, REFERENCE_NAME, choose_motion, choose_reference,
                                                 motions, process_noise, reference_predict)
@@ -103,6 +104,8 @@ def evaluate(
                   n_boot=n_boot, bootstrap_seed=bootstrap_seed, reference=reference, protocol=protocol)
     if controlled is not None:
         rec.extra["control"] = controlled
+    if checkpoint is not None or keep is not None:   # the very model scored
+        rec.extra["digests"]["checkpoint"] = checkpoint_digest(checkpoint if checkpoint is not None else keep)
     if reads_training_cameras(model):
         rec.extra["training_cameras"] = True   # its fit read the training windows' true cameras
     report = getattr(model, "fit_report", None)
@@ -187,7 +190,8 @@ def _record(task: TaskData, pred, *, model_spec: str, name: str, config: dict[st
     extra = {"image_size": list(t.inputs.image_size),
              "task_config_hash": config_hash(task.dataset.meta.config)[:12],
              "examples": example_payload(pred.denoised_box, pred.future_box, pred.future_prob, t.inputs, t.truth),
-             "protocol": protocol, "bootstrap_seed": int(bootstrap_seed)}
+             "protocol": protocol, "bootstrap_seed": int(bootstrap_seed),
+             "digests": {"predictions": prediction_digest(pred, t.inputs.window_id)}}
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(
         task=task.task,

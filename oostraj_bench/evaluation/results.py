@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from oostraj_bench.evaluation.record_checks import record_problem
 from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.infra.atomic import write_text_atomic
 from oostraj_bench.infra.errors import DataError
@@ -148,14 +149,23 @@ def check_record(rec: ResultRecord) -> None:
 
 
 def read_records(directory: str | Path) -> tuple[list[ResultRecord], list[str]]:
-    """All valid records of ``directory`` (sorted by file name) and one line per bad file."""
+    """All valid, self-consistent records of ``directory`` (sorted by file name) and one line per
+    file refused: unreadable, or at odds with itself (:func:`~oostraj_bench.evaluation.record_checks.record_problem`:
+    a file name its content does not give, a malformed digest, headline figures that do not follow
+    from its per-scene and per-stratum ones)."""
     d = Path(directory)
     if not d.is_dir():
         raise DataError(f"{d}: results directory not found")
     good, bad = [], []
     for p in sorted(d.glob("*.json")):
         try:
-            good.append(read_record(p))
+            rec = read_record(p)
         except DataError as exc:
             bad.append(str(exc))
+            continue
+        problem = record_problem(rec, p.name)
+        if problem is None:
+            good.append(rec)
+        else:
+            bad.append(f"{p}: refused, the record disagrees with itself ({problem})")
     return good, bad

@@ -108,12 +108,7 @@ def _cmd_run_plan(args: argparse.Namespace) -> int:
     from oostraj_bench.evaluation.plan import load_plan
     from oostraj_bench.evaluation.run_plan import run_plan
 
-    data = {}
-    for item in args.data or []:
-        if "=" not in item:
-            raise ConfigError(f"--data {item!r}: expected TASK=DIR")
-        k, v = item.split("=", 1)
-        data[k] = v
+    data = _task_dirs(args.data)
     backend = backend_kwargs(args)
     plan = load_plan(args.plan)  # seeds are checked (>= 0) by the plan's parser
     writable_results(args.results)
@@ -311,6 +306,65 @@ def _cmd_migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _task_dirs(items: list[str] | None) -> dict[str, str]:
+    """``--data TASK=DIR`` options as a dict."""
+    data = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ConfigError(f"--data {item!r}: expected TASK=DIR")
+        k, v = item.split("=", 1)
+        data[k] = v
+    return data
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from oostraj_bench.evaluation.fitting import git_commit
+    from oostraj_bench.evaluation.results import read_record
+    from oostraj_bench.evaluation.task_data import load_task
+    from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, Verdict, format_verdicts,
+                                                 record_paths, summary_exit, verify_record)
+
+    rtol = DEFAULT_RTOL if args.rtol is None else args.rtol
+    atol = DEFAULT_ATOL_PX if args.atol_px is None else args.atol_px
+    for flag, v in (("--rtol", rtol), ("--atol-px", atol)):
+        if not (v >= 0 and v < float("inf")):
+            raise ConfigError(f"{flag}: expected a number >= 0, got {v!r}")
+    if args.write:
+        writable_output(args.write, "--write")
+    data = _task_dirs(args.data)
+    only = set(args.only.split(",")) if args.only else None
+    by_task: dict[str, list] = {}
+    for p in record_paths(args.records):
+        rec = read_record(p)
+        if only is None or rec.name in only:
+            by_task.setdefault(rec.task, []).append((p, rec))
+    verdicts = []
+    for task_id, recs in by_task.items():
+        if task_id not in data:
+            verdicts += [Verdict(p, "-", None, 0.0, f"{p.name}: no data for {task_id} (pass --data {task_id}=DIR)")
+                         for p, _ in recs]
+            continue
+        try:
+            task = load_task(task_id, data=data[task_id], progress=not args.no_progress)
+        except OostrajError as exc:
+            verdicts += [Verdict(p, "-", None, 0.0, f"{p.name}: {str(exc).splitlines()[0]}") for p, _ in recs]
+            continue
+        for p, rec in recs:
+            verdicts.append(verify_record(task, rec, p, args.checkpoints, args.predictions))
+            if not args.no_progress:
+                print(format_verdicts(verdicts[-1:], rtol, atol).splitlines()[-1], file=sys.stderr, flush=True)
+        del task
+    print(format_verdicts(verdicts, rtol, atol))
+    ok = sum(v.ok(rtol, atol) for v in verdicts)
+    print(f"{ok} of {len(verdicts)} records verified (rtol {rtol:g}, example boxes within {atol:g} px)")
+    if args.write:
+        from oostraj_bench.evaluation.verified import write_manifest
+
+        n = write_manifest(args.write, verdicts, rtol, atol, git_commit())
+        print(f"wrote {args.write} ({n} records added)")
+    return summary_exit(verdicts, rtol, atol)
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     import json
 
@@ -349,7 +403,7 @@ HANDLERS = {
     "tasks": _cmd_tasks, "generate": _cmd_generate, "train": _cmd_train, "import": _cmd_import,
     "export": _cmd_export, "run-plan": _cmd_run_plan, "evaluate": _cmd_evaluate, "reference": _cmd_reference,
     "oracle": _cmd_reference, "export-inputs": _cmd_export_inputs, "score": _cmd_score, "migrate": _cmd_migrate,
-    "info": _cmd_info, "plot": _cmd_plot, "leaderboard": _cmd_leaderboard,
+    "info": _cmd_info, "plot": _cmd_plot, "leaderboard": _cmd_leaderboard, "verify": _cmd_verify,
 }
 
 

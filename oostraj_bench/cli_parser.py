@@ -251,6 +251,23 @@ def _migrate(s: argparse.ArgumentParser) -> None:
     s.add_argument("--dry-run", action="store_true", help="say what would change, change nothing")
 
 
+def _verify(s: argparse.ArgumentParser) -> None:
+    s.add_argument("records", nargs="+", help="record files, or directories of records")
+    _data_arg(s, per_task=True)
+    s.add_argument("--checkpoints", help="a directory of kept checkpoints (DIR/TASK/NAME, as run-plan --keep "
+                   "keeps them): a record whose model is there is scored from it, not refitted")
+    s.add_argument("--predictions", help="where a predictions-file record's file lies (default: beside the record)")
+    s.add_argument("--only", help="comma-separated row names: verify only those records")
+    s.add_argument("--rtol", type=float, default=None, help="relative difference every figure may show "
+                   "(default 1e-9: the same machine and pinned stack give the same figures)")
+    s.add_argument("--atol-px", type=float, default=None, help="difference the kept example boxes may show, px "
+                   "(default 1e-6)")
+    s.add_argument("--write", nargs="?", const="leaderboard/verified.json", default=None, metavar="MANIFEST",
+                   help="add the records that verified to the verification manifest (default "
+                        "leaderboard/verified.json)")
+    _progress_arg(s)
+
+
 def _info(s: argparse.ArgumentParser) -> None:
     s.add_argument("dataset", help="a dataset directory")
     s.add_argument("--json", action="store_true", help="as JSON")
@@ -292,6 +309,8 @@ COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...]
     ("score", "score a predictions file (.npz or .parquet) for a task's test windows", _score),
     ("migrate", "give datasets written before identity v2 their new identity, and move their records (same "
                 "data, no refit)", _migrate),
+    ("verify", "score published records again (from their checkpoint, a refit, or their predictions file) "
+               "and compare every figure", _verify),
     ("info", "print a dataset's statistics", _info),
     ("plot", "draw a scene: bird's-eye view beside the image plane (PNG)", _plot),
     ("leaderboard", "render the board from result records", _leaderboard),

@@ -190,7 +190,7 @@ def _record(task: TaskData, pred, *, model_spec: str, name: str, config: dict[st
     extra = {"image_size": list(t.inputs.image_size),
              "task_config_hash": config_hash(task.dataset.meta.config)[:12],
              "examples": example_payload(pred.denoised_box, pred.future_box, pred.future_prob, t.inputs, t.truth),
-             "protocol": protocol, "bootstrap_seed": int(bootstrap_seed),
+             "protocol": protocol, "bootstrap_seed": int(bootstrap_seed), "n_boot": int(n_boot),
              "digests": {"predictions": prediction_digest(pred, t.inputs.window_id)}}
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(

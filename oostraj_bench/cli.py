@@ -260,6 +260,13 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     records, problems = read_records(args.results)
     for p in problems:
         print(f"oostraj: warning: skipped {p}", file=sys.stderr)
+    manifest = Path(args.verified) if args.verified else Path(args.results).parent / "verified.json"
+    if args.verified or manifest.is_file():
+        from oostraj_bench.evaluation.verified import mark_verified
+
+        if not manifest.is_file():
+            raise ConfigError(f"--verified {manifest}: no such verification manifest")
+        records = mark_verified(records, args.results, manifest)
     plan = None
     if args.plan:
         from oostraj_bench.evaluation.plan import load_plan

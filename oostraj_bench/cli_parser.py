@@ -288,6 +288,8 @@ def _leaderboard(s: argparse.ArgumentParser) -> None:
     s.add_argument("--html", help="write a static HTML page (sortable tables, figures) here")
     s.add_argument("--plan", action="append", help="a plan file whose tables (e.g. the paper's Tables 1-3) are "
                    "rendered too (repeat for several)")
+    s.add_argument("--verified", help="the verification manifest whose records are marked verified (default: "
+                   "verified.json beside the results directory, where it exists)")
 
 
 _REFERENCE_HELP = ("score the true-camera reference (true camera + tuned smoother, motion model per agent type from "

@@ -30,7 +30,9 @@ INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower
          "is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of "
          "the SUM difference), one whose fit read the training cameras ◎, one a fit of which the wall-clock "
          "safety stopped ⏱, one whose seeds come from different commits ⚑, one whose per-window protocol "
-         "was not checked with a footnote symbol. "
+         "was not checked with a footnote symbol. A row whose records oostraj verify scored again and found "
+         "the same (the verification manifest, leaderboard/verified.json) is marked ✓ (✓k/n: k of its n "
+         "seeds); a row without it is self-reported. "
          "Each task's full metrics (the SUM distribution: its median window, the worst 1%'s share; "
          "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
 

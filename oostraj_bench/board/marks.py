@@ -28,6 +28,8 @@ BELOW_FLOOR, TIED = "▼", "≈"
 TRAINING_CAMERAS, CAPPED, MIXED_COMMITS = "◎", "⏱", "⚑"
 #: A submission significantly below the true-camera reference (a reference, not a bound).
 BEATS_REFERENCE = "★"
+#: A row whose records ``oostraj verify`` re-scored (every one; "✓k/n" where k of n seeds).
+VERIFIED = "✓"
 
 
 def paired_difference(a: Row, b: Row) -> Estimate | None:
@@ -77,6 +79,11 @@ def row_marks(rows: list[Row]) -> Marks:
     used_floor = used_tie = False
     used_flags: set[str] = set()
     for i, row in enumerate(rows):
+        if row.verified:
+            n = len(row.records)
+            symbols[i].append(VERIFIED if row.verified == n else f"{VERIFIED}{row.verified}/{n}")
+            tips[i].append(f"{row.verified} of {n} records re-scored by oostraj verify")
+            used_flags.add(VERIFIED)
         if not row.submission:
             continue
         if best_floor is not None:
@@ -125,7 +132,10 @@ def row_marks(rows: list[Row]) -> Marks:
                        "reference is told the test ones: a model that may not is not given them"),
                       (CAPPED, "a fit was stopped by the wall-clock safety, not by its epochs or early stopping: "
                        "under-trained"),
-                      (MIXED_COMMITS, "its seeds were fitted by different commits: the mean is over different code")):
+                      (MIXED_COMMITS, "its seeds were fitted by different commits: the mean is over different code"),
+                      (VERIFIED, "verified: oostraj verify scored its records again (from their checkpoint, a "
+                       "refit or their predictions file) and found every figure the same (leaderboard/verified.json); "
+                       "a row without the mark is self-reported")):
         if sym in used_flags:
             notes.append(f"{sym} {note}.")
     for reason, sym in reasons.items():

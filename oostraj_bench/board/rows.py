@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oostraj_bench.board.formatting import fmt_interval, fmt_sig
+from oostraj_bench.evaluation.record_checks import VERIFIED_KEY
 from oostraj_bench.evaluation.bootstrap import two_level_bootstrap
 from oostraj_bench.evaluation.results import ResultRecord
 from oostraj_bench.evaluation.protocol import MAX_MODES
@@ -175,6 +176,12 @@ class Row:
         stopping (``extra.training.capped``): under-trained, and marked."""
         return any(isinstance(r.extra.get("training"), dict) and r.extra["training"].get("capped")
                    for r in self.records)
+
+    @property
+    def verified(self) -> int:
+        """How many of the row's records ``oostraj verify`` re-scored (``extra.verified``, which
+        the board sets in memory from the verification manifest, never read from a record file)."""
+        return sum(bool(r.extra.get(VERIFIED_KEY)) for r in self.records)
 
     @property
     def commits(self) -> list[str]:

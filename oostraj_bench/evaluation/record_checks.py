@@ -26,6 +26,10 @@ REL_TOL = 1e-6
 DIGEST = re.compile(r"sha256:[0-9a-f]{64}")
 #: The digests a record may hold (``extra.digests``).
 DIGEST_KINDS = ("predictions", "checkpoint")
+#: The key of a record's ``extra`` that marks it verified on the board: set in memory from the
+#: verification manifest (:func:`~oostraj_bench.evaluation.verified.mark_verified`), so a record
+#: file that carries it is refused.
+VERIFIED_KEY = "verified"
 
 
 def _close(a: float, b: float) -> bool:
@@ -110,6 +114,8 @@ def record_problem(rec: ResultRecord, filename: str) -> str | None:
     intervals, and the headline means follow from its per-scene totals and from each stratum."""
     if filename != rec.filename():
         return f"file name: its content gives {rec.filename()}"
+    if VERIFIED_KEY in rec.extra:
+        return f"extra.{VERIFIED_KEY}: the board marks a verified record from the verification manifest, a record does not"
     for check in (_digest_problem(rec.extra), _headline_problem(rec), _per_scene_problem(rec), _strata_problem(rec)):
         if check is not None:
             return check

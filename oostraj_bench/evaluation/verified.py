@@ -9,6 +9,7 @@ merged with what the file already holds.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -16,6 +17,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from oostraj_bench.evaluation.record_checks import VERIFIED_KEY
+from oostraj_bench.evaluation.results import ResultRecord
 from oostraj_bench.evaluation.verify import Verdict
 from oostraj_bench.infra.atomic import write_text_atomic
 from oostraj_bench.infra.errors import DataError
@@ -75,3 +78,11 @@ def verified_files(results: str | Path, manifest: str | Path) -> dict[str, dict[
         if entry is not None:
             out[p.name] = entry
     return out
+
+
+def mark_verified(records: list[ResultRecord], results: str | Path, manifest: str | Path) -> list[ResultRecord]:
+    """``records`` (read from ``results``) with those whose file bytes the manifest lists marked
+    verified (``extra.verified``: the manifest's entry), in memory; the others as they are."""
+    marked = verified_files(results, manifest)
+    return [dataclasses.replace(r, extra={**r.extra, VERIFIED_KEY: marked[r.filename()]}) if r.filename() in marked
+            else r for r in records]

@@ -328,7 +328,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from oostraj_bench.evaluation.fitting import git_commit
     from oostraj_bench.evaluation.results import read_record
     from oostraj_bench.evaluation.task_data import load_task
-    from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, Verdict, format_verdicts,
+    from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, Verdict, bundle_of, format_verdicts,
                                                  record_paths, summary_exit, verify_record)
 
     rtol = DEFAULT_RTOL if args.rtol is None else args.rtol
@@ -357,7 +357,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
             verdicts += [Verdict(p, "-", None, 0.0, f"{p.name}: {str(exc).splitlines()[0]}") for p, _ in recs]
             continue
         for p, rec in recs:
-            verdicts.append(verify_record(task, rec, p, args.checkpoints, args.predictions))
+            verdicts.append(verify_record(task, rec, p, args.checkpoints, args.predictions, bundle_of(p)))
             if not args.no_progress:
                 print(format_verdicts(verdicts[-1:], rtol, atol).splitlines()[-1], file=sys.stderr, flush=True)
         del task
@@ -370,6 +370,41 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         n = write_manifest(args.write, verdicts, rtol, atol, git_commit())
         print(f"wrote {args.write} ({n} records added)")
     return summary_exit(verdicts, rtol, atol)
+
+
+def _cmd_submit(args: argparse.Namespace) -> int:
+    from oostraj_bench.evaluation.bundle import make_bundle, read_card
+    from oostraj_bench.evaluation.task_data import load_task
+    from oostraj_bench.infra.config import load_config_file
+
+    given = [k for k in ("model", "checkpoint", "predictions") if getattr(args, k) is not None]
+    if len(given) != 1:
+        raise ConfigError("submit: give exactly one of --model module:Class, --checkpoint DIR, --predictions FILE")
+    if (args.config or args.seeds) and args.model is None:
+        raise ConfigError(f"submit --{given[0]}: --config and --seeds go with --model only")
+    if args.predictions is not None and not Path(args.predictions).is_file():
+        raise ConfigError(f"--predictions {args.predictions}: no such file")
+    if args.checkpoint is not None and not Path(args.checkpoint).is_dir():
+        raise ConfigError(f"--checkpoint {args.checkpoint}: no such directory")
+    card = read_card(args.card)
+    config = load_config_file(args.config) if args.config else {}
+    seeds = parse_seeds(args.seeds) if args.seeds else [0]
+    writable_output(args.out, "--out", directory=True)
+    if Path(args.out).exists() and any(Path(args.out).iterdir()):
+        raise ConfigError(f"--out {args.out}: already exists (a bundle is written once; choose another directory)")
+    check_cache(args.task, args.data)
+    task = load_task(args.task, data=args.data, progress=not args.no_progress)
+    records = make_bundle(task, args.out, model=args.model, config=config, checkpoint=args.checkpoint,
+                          predictions=args.predictions, seeds=seeds, card=card, n_boot=args.n_boot,
+                          bootstrap_seed=args.bootstrap_seed)
+    for rec in records:
+        print(_summary(rec, Path(args.out) / "records" / rec.filename()))
+    missing = [k for k, v in card.items() if not v]
+    if missing:
+        print(f"oostraj: note: {Path(args.out) / 'submission.toml'}: fill in {', '.join(missing)} before you "
+              "open a pull request with the bundle", file=sys.stderr)
+    print(f"wrote {args.out}; check it as a maintainer will: oostraj verify {args.out} --data {task.task}=DIR")
+    return 0
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -411,6 +446,7 @@ HANDLERS = {
     "export": _cmd_export, "run-plan": _cmd_run_plan, "evaluate": _cmd_evaluate, "reference": _cmd_reference,
     "oracle": _cmd_reference, "export-inputs": _cmd_export_inputs, "score": _cmd_score, "migrate": _cmd_migrate,
     "info": _cmd_info, "plot": _cmd_plot, "leaderboard": _cmd_leaderboard, "verify": _cmd_verify,
+    "submit": _cmd_submit,
 }
 
 

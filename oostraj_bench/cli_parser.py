@@ -268,6 +268,22 @@ def _verify(s: argparse.ArgumentParser) -> None:
     _progress_arg(s)
 
 
+def _submit(s: argparse.ArgumentParser) -> None:
+    _task_arg(s)
+    _data_arg(s)
+    s.add_argument("--model", help="module:Class: fitted here for each seed (kept as a checkpoint where it has "
+                   "save/load)")
+    s.add_argument("--config", help="model config (TOML or JSON), with --model")
+    s.add_argument("--seeds", help="seeds, e.g. 0,1,2, with --model (default 0)")
+    s.add_argument("--checkpoint", help="a directory from 'oostraj train': scored and bundled as it is")
+    s.add_argument("--predictions", help="a predictions file (.npz or .parquet) of every test window")
+    s.add_argument("--card", help="the model card's fields (TOML: name, authors, description, inputs_used, code, "
+                   "licence); the measured ones are filled in")
+    s.add_argument("--out", required=True, help="the bundle directory to write (new)")
+    _bootstrap_args(s)
+    _progress_arg(s)
+
+
 def _info(s: argparse.ArgumentParser) -> None:
     s.add_argument("dataset", help="a dataset directory")
     s.add_argument("--json", action="store_true", help="as JSON")
@@ -311,6 +327,8 @@ COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...]
     ("score", "score a predictions file (.npz or .parquet) for a task's test windows", _score),
     ("migrate", "give datasets written before identity v2 their new identity, and move their records (same "
                 "data, no refit)", _migrate),
+    ("submit", "write a submission bundle: records, checkpoint or predictions, config, model card, "
+               "environment", _submit),
     ("verify", "score published records again (from their checkpoint, a refit, or their predictions file) "
                "and compare every figure", _verify),
     ("info", "print a dataset's statistics", _info),

@@ -166,9 +166,11 @@ def find_checkpoint(rec: ResultRecord, checkpoints: str | Path | None) -> Path |
 
 
 def rerun(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | None = None,
-          predictions: str | Path | None = None) -> tuple[ResultRecord, str]:
+          predictions: str | Path | None = None, bundle: Path | None = None) -> tuple[ResultRecord, str]:
     """Score ``rec`` (read from ``path``) again on ``task`` (its data, checked by the caller); return
     the new record and how it was made (``reference``, ``predictions``, ``checkpoint``, ``refit``).
+    A record of a submission ``bundle`` is scored from the bundle's checkpoint of its seed, or
+    its predictions file (:mod:`~oostraj_bench.evaluation.bundle`).
 
     Raises:
         OostrajError: one line, where it cannot be re-run: the model does not import, the
@@ -182,6 +184,8 @@ def rerun(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | No
     n_boot, boot = n_boot_of(rec), rec.bootstrap_seed
     if rec.reference and rec.model == REFERENCE_MODEL:
         return evaluate_reference(task, seed=rec.seed, n_boot=n_boot, bootstrap_seed=boot), "reference"
+    if bundle is not None:
+        predictions = bundle / "predictions"
     if rec.model == "predictions-file":
         file = Path(predictions if predictions is not None else path.parent) / str(rec.config.get("file", ""))
         if not file.is_file():
@@ -190,7 +194,14 @@ def rerun(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | No
         return again, "predictions"
     name, control = _base_name(rec)
     published_ck = (rec.extra.get("digests") or {}).get("checkpoint")
-    ck = find_checkpoint(rec, checkpoints)
+    if bundle is not None:
+        ck = bundle / "checkpoints" / f"seed{rec.seed}"
+        if not ck.is_dir():
+            if published_ck is not None:
+                raise DataError(f"{path.name}: its checkpoint is gone (no {ck})")
+            ck = None
+    else:
+        ck = find_checkpoint(rec, checkpoints)
     if ck is None and published_ck is not None and checkpoints is not None and rec.seed == 0:
         raise DataError(f"{path.name}: its checkpoint is gone (no checkpoint of {rec.model} seed {rec.seed} on "
                         f"data {rec.task_hash[:12]} in {Path(checkpoints) / rec.task})")
@@ -211,7 +222,7 @@ def rerun(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | No
 
 
 def verify_record(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | None = None,
-                  predictions: str | Path | None = None) -> Verdict:
+                  predictions: str | Path | None = None, bundle: Path | None = None) -> Verdict:
     """Re-run ``rec`` on ``task`` (:func:`rerun`) and compare (:func:`compare_records`); a record
     that cannot be re-run gives a :class:`Verdict` with its one-line ``error``."""
     t0 = time.perf_counter()
@@ -219,7 +230,7 @@ def verify_record(task: Any, rec: ResultRecord, path: Path, checkpoints: str | P
         return Verdict(path, "-", None, 0.0, f"{path.name}: the data given for {rec.task} is "
                        f"{task.dataset.meta.content_hash[:12]}, the record's {rec.task_hash[:12]}")
     try:
-        again, how = rerun(task, rec, path, checkpoints, predictions)
+        again, how = rerun(task, rec, path, checkpoints, predictions, bundle)
     except (OostrajError, TaskError) as exc:
         return Verdict(path, "-", None, time.perf_counter() - t0, str(exc).splitlines()[0])
     return Verdict(path, how, compare_records(rec, again), time.perf_counter() - t0)
@@ -253,12 +264,25 @@ def summary_exit(verdicts: list[Verdict], rtol: float, atol_px: float) -> int:
     return 0 if all(v.ok(rtol, atol_px) for v in verdicts) else 1
 
 
+def bundle_of(path: Path) -> Path | None:
+    """The submission bundle a record file lies in (``BUNDLE/records/FILE``), or None."""
+    from oostraj_bench.evaluation.bundle import is_bundle
+
+    root = path.parent.parent
+    return root if path.parent.name == "records" and is_bundle(root) else None
+
+
 def record_paths(items: list[str]) -> list[Path]:
-    """The record files that ``items`` name (files, or directories of records), sorted, unique."""
+    """The record files that ``items`` name (files, directories of records, or submission
+    bundles: their ``records/``), sorted, unique."""
+    from oostraj_bench.evaluation.bundle import is_bundle
+
     out: list[Path] = []
     for item in items:
         p = Path(item)
-        if p.is_dir():
+        if p.is_dir() and is_bundle(p):
+            out.extend(sorted((p / "records").glob("*.json")))
+        elif p.is_dir():
             out.extend(sorted(p.glob("*.json")))
         elif p.is_file():
             out.append(p)

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import math
 import re
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:   # results.py reads records through this module
-    from oostraj_bench.evaluation.results import ResultRecord
+#: A :class:`~oostraj_bench.evaluation.results.ResultRecord` (results.py reads records through
+#: this module, so it cannot import that one).
+ResultRecord = Any
 
 #: How far a headline mean may lie from the mean its parts give (relative): float64 sums of up to
 #: a few tens of thousands of windows, in another order, agree far closer than this.

@@ -65,6 +65,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/training.py
 	$(BIN)/python benchmarks/windows.py
 	$(BIN)/python benchmarks/batch_check.py
+	$(BIN)/python benchmarks/verify_cost.py
 
 # The default OOSTraj config against the paper-size one, trained for the same 5 minutes each.
 bench-paper: $(STAMP)

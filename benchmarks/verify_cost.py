@@ -59,7 +59,7 @@ def bench(data: Path, models: tuple[str, ...], repeats: int) -> dict[str, dict[s
                 t0 = time.perf_counter()
                 verdict = verify_record(task, rec, path)
                 ve.append(time.perf_counter() - t0)
-                assert verdict.ok(1e-9, 1e-6), verdict
+                assert verdict.ok(1e-12, 0.0, exact=True), verdict
                 t0 = time.perf_counter()
                 prediction_digest(pred, task.test.inputs.window_id)
                 dg.append(time.perf_counter() - t0)

@@ -328,11 +328,12 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from oostraj_bench.evaluation.fitting import git_commit
     from oostraj_bench.evaluation.results import read_record
     from oostraj_bench.evaluation.task_data import load_task
-    from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, Verdict, bundle_of, format_verdicts,
-                                                 record_paths, summary_exit, verify_record)
+    from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, EXACT_ATOL_PX, EXACT_RTOL, Verdict,
+                                                 bundle_of, format_verdicts, record_paths, summary_exit, verify_record)
 
-    rtol = DEFAULT_RTOL if args.rtol is None else args.rtol
-    atol = DEFAULT_ATOL_PX if args.atol_px is None else args.atol_px
+    exact = args.exact
+    rtol = (EXACT_RTOL if exact else DEFAULT_RTOL) if args.rtol is None else args.rtol
+    atol = (EXACT_ATOL_PX if exact else DEFAULT_ATOL_PX) if args.atol_px is None else args.atol_px
     for flag, v in (("--rtol", rtol), ("--atol-px", atol)):
         if not (v >= 0 and v < float("inf")):
             raise ConfigError(f"{flag}: expected a number >= 0, got {v!r}")
@@ -359,17 +360,18 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         for p, rec in recs:
             verdicts.append(verify_record(task, rec, p, args.checkpoints, args.predictions, bundle_of(p)))
             if not args.no_progress:
-                print(format_verdicts(verdicts[-1:], rtol, atol).splitlines()[-1], file=sys.stderr, flush=True)
+                print(format_verdicts(verdicts[-1:], rtol, atol, exact).splitlines()[-1], file=sys.stderr, flush=True)
         del task
-    print(format_verdicts(verdicts, rtol, atol))
-    ok = sum(v.ok(rtol, atol) for v in verdicts)
-    print(f"{ok} of {len(verdicts)} records verified (rtol {rtol:g}, example boxes within {atol:g} px)")
+    print(format_verdicts(verdicts, rtol, atol, exact))
+    ok = sum(v.ok(rtol, atol, exact) for v in verdicts)
+    print(f"{ok} of {len(verdicts)} records verified (rtol {rtol:g}, example boxes within {atol:g} px"
+          + (", the predictions' digests the same)" if exact else ")"))
     if args.write:
         from oostraj_bench.evaluation.verified import write_manifest
 
-        n = write_manifest(args.write, verdicts, rtol, atol, git_commit())
+        n = write_manifest(args.write, verdicts, rtol, atol, git_commit(), exact)
         print(f"wrote {args.write} ({n} records added)")
-    return summary_exit(verdicts, rtol, atol)
+    return summary_exit(verdicts, rtol, atol, exact)
 
 
 def _cmd_submit(args: argparse.Namespace) -> int:

@@ -259,9 +259,11 @@ def _verify(s: argparse.ArgumentParser) -> None:
     s.add_argument("--predictions", help="where a predictions-file record's file lies (default: beside the record)")
     s.add_argument("--only", help="comma-separated row names: verify only those records")
     s.add_argument("--rtol", type=float, default=None, help="relative difference every figure may show "
-                   "(default 1e-9: the same machine and pinned stack give the same figures)")
+                   "(default 1e-3, measured across machines of the pinned stack; 1e-12 with --exact)")
     s.add_argument("--atol-px", type=float, default=None, help="difference the kept example boxes may show, px "
-                   "(default 1e-6)")
+                   "(default 0.15: they are kept to 0.1 px; 0 with --exact)")
+    s.add_argument("--exact", action="store_true", help="the same machine and stack: the predictions' digests "
+                   "must agree and every figure to 1e-12")
     s.add_argument("--write", nargs="?", const="leaderboard/verified.json", default=None, metavar="MANIFEST",
                    help="add the records that verified to the verification manifest (default "
                         "leaderboard/verified.json)")

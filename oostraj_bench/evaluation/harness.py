@@ -22,6 +22,7 @@ from oostraj_bench.infra.version import __version__
 from oostraj_bench.infra.errors import DataError, ScoringError, TaskError
 from oostraj_bench.geometry.noise import GpsNoiseConfig
 from oostraj_bench.infra.names import canonical_model
+from oostraj_bench.infra.provenance import machine
 from oostraj_bench.evaluation.protocol import validate_prediction
 from oostraj_bench.evaluation.controls import CONTROL_SUFFIX, apply_control, check_control
 from oostraj_bench.evaluation.digests import checkpoint_digest, prediction_digest
@@ -191,7 +192,7 @@ def _record(task: TaskData, pred, *, model_spec: str, name: str, config: dict[st
              "task_config_hash": config_hash(task.dataset.meta.config)[:12],
              "examples": example_payload(pred.denoised_box, pred.future_box, pred.future_prob, t.inputs, t.truth),
              "protocol": protocol, "bootstrap_seed": int(bootstrap_seed), "n_boot": int(n_boot),
-             "digests": {"predictions": prediction_digest(pred, t.inputs.window_id)}}
+             "digests": {"predictions": prediction_digest(pred, t.inputs.window_id)}, "machine": machine()}
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return ResultRecord(
         task=task.task,

@@ -55,14 +55,16 @@ def manifest_entry(verdict: Verdict, commit: str) -> dict[str, Any]:
             "max_px": None if math.isnan(c.max_px) else c.max_px, "same_digest": c.same_digest}
 
 
-def write_manifest(path: str | Path, verdicts: list[Verdict], rtol: float, atol_px: float, commit: str) -> int:
+def write_manifest(path: str | Path, verdicts: list[Verdict], rtol: float, atol_px: float, commit: str,
+                   exact: bool = False) -> int:
     """Add the records of ``verdicts`` that verified to the manifest at ``path`` (atomically;
     entries of other records kept, an entry of the same bytes replaced); return how many."""
     entries = read_manifest(path)
     n = 0
     for v in verdicts:
-        if v.ok(rtol, atol_px):
-            entries[file_digest(v.path)] = manifest_entry(v, commit)
+        if v.ok(rtol, atol_px, exact):
+            entries[file_digest(v.path)] = {**manifest_entry(v, commit), "rtol": rtol, "atol_px": atol_px,
+                                            "exact": exact}
             n += 1
     text = json.dumps({"format": MANIFEST_FORMAT, "records": dict(sorted(entries.items()))}, indent=1, sort_keys=True)
     write_text_atomic(Path(path), text + "\n")

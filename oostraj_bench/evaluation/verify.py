@@ -31,11 +31,19 @@ from oostraj_bench.evaluation.controls import CONTROL_SUFFIX
 from oostraj_bench.evaluation.results import ResultRecord
 from oostraj_bench.infra.errors import DataError, OostrajError, TaskError
 
-#: The relative difference a figure may show by default: the deterministic models here, re-run
-#: on the machine and the pinned stack that made the record, give the very same figures.
-DEFAULT_RTOL = 1e-9
-#: The difference the kept example boxes may show by default (px; they are kept to 0.1 px).
-DEFAULT_ATOL_PX = 1e-6
+#: The relative difference a figure may show by default, measured (session 26): the published
+#: records of synth-urban-static-fixed-v3, made on another machine of this kind with the same
+#: pinned stack, scored again here: the floors and the reference within 1.4e-13, the bootstrap
+#: bounds of SensorConstant and HomographyCV within 5.2e-7, OOSTraj from its checkpoint 1.8e-6,
+#: CalibratedPinhole (a Levenberg-Marquardt pose per window, whose BLAS kernels differ between
+#: CPUs) 1.7e-4. So 1e-3: every edit of a figure by more than 0.1% is caught.
+DEFAULT_RTOL = 1e-3
+#: The difference the kept example boxes may show by default, px: they are kept to 0.1 px, so one
+#: rounding step (CalibratedPinhole above: 0.1 px).
+DEFAULT_ATOL_PX = 0.15
+#: ``--exact``: the tolerance for the same machine and stack, where the predictions' digests
+#: must agree too (float sums in another order still move the last bits: 1e-12).
+EXACT_RTOL, EXACT_ATOL_PX = 1e-12, 0.0
 #: The resamples of the intervals where a record does not say (``run-plan``'s default).
 DEFAULT_N_BOOT = 1000
 
@@ -58,10 +66,12 @@ class Comparison:
     same_digest: bool | None
     structure: str | None = None
 
-    def ok(self, rtol: float, atol_px: float) -> bool:
-        """Within the tolerances, the digests agreeing where there are two, nothing structural."""
-        px_ok = not math.isfinite(self.max_px) or self.max_px <= atol_px
-        return self.structure is None and self.max_rel <= rtol and px_ok and self.same_digest is not False
+    def ok(self, rtol: float, atol_px: float, exact: bool = False) -> bool:
+        """Within the tolerances and nothing structural; with ``exact``, the predictions' digests
+        agreeing too where there are two (another machine's kernels move the predictions' last bits)."""
+        px_ok = math.isnan(self.max_px) or self.max_px <= atol_px
+        digest_ok = not exact or self.same_digest is not False
+        return self.structure is None and self.max_rel <= rtol and px_ok and digest_ok
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,8 +85,8 @@ class Verdict:
     seconds: float
     error: str | None = None
 
-    def ok(self, rtol: float, atol_px: float) -> bool:
-        return self.error is None and self.comparison is not None and self.comparison.ok(rtol, atol_px)
+    def ok(self, rtol: float, atol_px: float, exact: bool = False) -> bool:
+        return self.error is None and self.comparison is not None and self.comparison.ok(rtol, atol_px, exact)
 
 
 def _leaves(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -236,7 +246,7 @@ def verify_record(task: Any, rec: ResultRecord, path: Path, checkpoints: str | P
     return Verdict(path, how, compare_records(rec, again), time.perf_counter() - t0)
 
 
-def format_verdicts(verdicts: list[Verdict], rtol: float, atol_px: float) -> str:
+def format_verdicts(verdicts: list[Verdict], rtol: float, atol_px: float, exact: bool = False) -> str:
     """The table ``oostraj verify`` prints: one row per record (its file name, how it was re-run,
     the largest relative difference of a figure, of an example box in px, whether the
     predictions' digests agree, the seconds, the verdict and, on a mismatch, where)."""
@@ -251,17 +261,17 @@ def format_verdicts(verdicts: list[Verdict], rtol: float, atol_px: float) -> str
         digest = "-" if c.same_digest is None else ("same" if c.same_digest else "differs")
         px = "n/a" if math.isnan(c.max_px) else f"{c.max_px:.3g}"
         where = (c.structure or (f"score.{c.worst}" if c.max_rel > rtol else
-                                 "the predictions' digest" if c.same_digest is False else "the example boxes"))
-        verdict = "ok" if v.ok(rtol, atol_px) else f"MISMATCH ({where})"
+                                 "the predictions' digest" if exact and c.same_digest is False else "the example boxes"))
+        verdict = "ok" if v.ok(rtol, atol_px, exact) else f"MISMATCH ({where})"
         lines.append(f"{v.path.name:<{width}} {v.how:<11} {c.max_rel:9.2g} {px:>8} {digest:>7} {v.seconds:7.1f}  {verdict}")
     return "\n".join(lines)
 
 
-def summary_exit(verdicts: list[Verdict], rtol: float, atol_px: float) -> int:
+def summary_exit(verdicts: list[Verdict], rtol: float, atol_px: float, exact: bool = False) -> int:
     """0 where every record verified, 2 where one could not be re-run, else 1 (a mismatch)."""
     if any(v.error for v in verdicts):
         return 2
-    return 0 if all(v.ok(rtol, atol_px) for v in verdicts) else 1
+    return 0 if all(v.ok(rtol, atol_px, exact) for v in verdicts) else 1
 
 
 def bundle_of(path: Path) -> Path | None:

@@ -45,6 +45,24 @@ def numpy_dispatch() -> dict[str, Any]:
     return {"baseline": list(__cpu_baseline__), "active": [d for d in __cpu_dispatch__ if __cpu_features__.get(d)]}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; the platform's processor string elsewhere): where
+    two machines' figures differ in the last digits, their BLAS kernels are the first suspect."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, Any]:
+    """What a record keeps of the machine that made it: the CPU model and numpy's active dispatch."""
+    return {"cpu": cpu_model(), "numpy_dispatch": numpy_dispatch()["active"]}
+
+
 def created_with() -> dict[str, Any]:
     """``dataset.json``'s ``created_with``: this package's version, the stack's, the machine and
     numpy's active dispatch, and any kernel-choosing environment variable that is set."""

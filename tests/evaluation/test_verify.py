@@ -65,6 +65,8 @@ def test_every_kind_of_record_verifies_and_the_manifest_marks_its_bytes(publishe
                              "--write", str(manifest))
     assert code == 0, out + err
     assert "5 of 5 records verified" in out
+    code, out, err = _verify(capsys, root, tiny_dataset, "--checkpoints", str(root / "checkpoints"), "--exact")
+    assert code == 0 and "the predictions' digests the same" in out, out + err   # this machine: exact
     assert " checkpoint " in _row(out, "__RigPose__") and " refit " in _row(out, "__MeanBox__")
     assert " reference " in _row(out, "True-camera") and " predictions " in _row(out, "__mine__")
     assert " refit " in _row(out, "SensorConstant-control")
@@ -99,6 +101,11 @@ def test_a_record_edited_even_consistently_fails(published: Path, tiny_dataset: 
     assert "refused" not in capsys.readouterr().err                       # it agrees with itself...
     code, out, _ = _verify(capsys, root, tiny_dataset, records=str(path))
     assert code == 1 and "MISMATCH (score." in _row(out, "__MeanBox__")   # ...but not with its model
+    shutil.copy(published / "results" / path.name, path)
+    _scaled(path, 1.0 + 1e-5)   # within the cross-machine tolerance (1e-3), not the same machine's
+    assert _verify(capsys, root, tiny_dataset, records=str(path))[0] == 0
+    code, out, _ = _verify(capsys, root, tiny_dataset, "--exact", records=str(path))
+    assert code == 1 and "MISMATCH (score." in _row(out, "__MeanBox__")
     raw = json.loads((published / "results" / path.name).read_text())
     raw["extra"]["examples"][0]["denoised"][0][0] += 3.0                  # the kept boxes alone
     path.write_text(json.dumps(raw))

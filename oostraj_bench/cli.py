@@ -324,12 +324,36 @@ def _task_dirs(items: list[str] | None) -> dict[str, str]:
     return data
 
 
+def _held_out_records(task, recs: list, args: argparse.Namespace) -> list[str]:
+    """Score each record's model on ``task``, a held-out twin of its data, into ``--results``
+    (records marked held-out); one line each: the public SUM, the held-out SUM and the gap."""
+    from oostraj_bench.evaluation.results import write_record
+    from oostraj_bench.evaluation.verify import bundle_of, score_held_out
+
+    if not args.results:
+        raise ConfigError(f"--data {task.task}=...: held-out test scenes; pass --results DIR for their records")
+    writable_results(args.results)
+    lines = [f"{'record':<72} public SUM  held-out SUM  gap"]
+    for p, rec in recs:
+        try:
+            again = score_held_out(task, rec, p, args.checkpoints, bundle_of(p))
+        except OostrajError as exc:
+            lines.append(f"{p.name:<72} error: {str(exc).splitlines()[0]}")
+            continue
+        out = write_record(args.results, again)
+        pub, new = rec.score.mean("sum"), again.score.mean("sum")
+        lines.append(f"{p.name:<72} {pub:10.4g}  {new:12.4g}  {new - pub:+.4g} ({again.extra['held_out']['how']}) "
+                     f"-> {out}")
+    return lines
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     from oostraj_bench.evaluation.fitting import git_commit
     from oostraj_bench.evaluation.results import read_record
     from oostraj_bench.evaluation.task_data import load_task
     from oostraj_bench.evaluation.verify import (DEFAULT_ATOL_PX, DEFAULT_RTOL, EXACT_ATOL_PX, EXACT_RTOL, Verdict,
-                                                 bundle_of, format_verdicts, record_paths, summary_exit, verify_record)
+                                                 bundle_of, format_verdicts, is_held_out, record_paths, summary_exit,
+                                                 verify_record)
 
     exact = args.exact
     rtol = (EXACT_RTOL if exact else DEFAULT_RTOL) if args.rtol is None else args.rtol
@@ -346,7 +370,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         rec = read_record(p)
         if only is None or rec.name in only:
             by_task.setdefault(rec.task, []).append((p, rec))
-    verdicts = []
+    verdicts: list = []
+    held: list[str] = []
     for task_id, recs in by_task.items():
         if task_id not in data:
             verdicts += [Verdict(p, "-", None, 0.0, f"{p.name}: no data for {task_id} (pass --data {task_id}=DIR)")
@@ -357,11 +382,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         except OostrajError as exc:
             verdicts += [Verdict(p, "-", None, 0.0, f"{p.name}: {str(exc).splitlines()[0]}") for p, _ in recs]
             continue
+        if is_held_out(task):
+            held += _held_out_records(task, recs, args)
+            del task
+            continue
         for p, rec in recs:
             verdicts.append(verify_record(task, rec, p, args.checkpoints, args.predictions, bundle_of(p)))
             if not args.no_progress:
                 print(format_verdicts(verdicts[-1:], rtol, atol, exact).splitlines()[-1], file=sys.stderr, flush=True)
         del task
+    if held:
+        print("\n".join(held))
+        if not verdicts:
+            return 2 if any(" error: " in line for line in held) else 0
     print(format_verdicts(verdicts, rtol, atol, exact))
     ok = sum(v.ok(rtol, atol, exact) for v in verdicts)
     print(f"{ok} of {len(verdicts)} records verified (rtol {rtol:g}, example boxes within {atol:g} px"

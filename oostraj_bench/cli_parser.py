@@ -264,6 +264,8 @@ def _verify(s: argparse.ArgumentParser) -> None:
                    "(default 0.15: they are kept to 0.1 px; 0 with --exact)")
     s.add_argument("--exact", action="store_true", help="the same machine and stack: the predictions' digests "
                    "must agree and every figure to 1e-12")
+    s.add_argument("--results", action=StoreOnce, help="where records scored on held-out test scenes go (with "
+                   "--data TASK=DIR of a dataset generated under a maintainer's OOSTRAJ_TEST_SEED_FILE)")
     s.add_argument("--write", nargs="?", const="leaderboard/verified.json", default=None, metavar="MANIFEST",
                    help="add the records that verified to the verification manifest (default "
                         "leaderboard/verified.json)")

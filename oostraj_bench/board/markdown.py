@@ -10,7 +10,8 @@ from oostraj_bench.board.formatting import md_escape
 from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
 from oostraj_bench.board.overview import overview
 from oostraj_bench.board.plan_tables import render_tables
-from oostraj_bench.board.rows import (Board, Row, board_cells, distribution_cells, group_rows, row_label,
+from oostraj_bench.board.formatting import fmt_sig
+from oostraj_bench.board.rows import (HELD_OUT_NOTE, Board, Row, board_cells, distribution_cells, group_rows, row_label,
                                       strata_table, table_headers)
 from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
                                            plan_heading, plan_is_deprecated)
@@ -84,6 +85,12 @@ def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
     if marks.notes:
         lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
     lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
+    held = board.held_out_rows()
+    if held:
+        lines += [f"**{HELD_OUT_NOTE}**", "", "| Model | public SUM | held-out SUM | gap | held-out seeds |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {md_escape(label)} | {fmt_sig(pub)} | {fmt_sig(new)} | {gap:+.3g} | {n} |"
+                  for label, pub, new, gap, n in held] + [""]
     head, body = strata_table(rows)
     if head:
         lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",

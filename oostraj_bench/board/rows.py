@@ -13,7 +13,7 @@ marks a submission row gets are :mod:`oostraj_bench.board.marks`'.
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -210,6 +210,23 @@ class Board:
     task_hash: str
     rows: list[Row]
     several: bool = False  # the task has records on other data hashes too
+    #: Records scored on this data's held-out twin (``extra.held_out``), shown beside the public rows.
+    held_out: list[ResultRecord] = field(default_factory=list)
+
+    def held_out_rows(self) -> list[tuple[str, float, float, float, int]]:
+        """Per row with held-out records: (label, public mean SUM, held-out mean SUM, the gap
+        held-out minus public, held-out seeds); the public row matched by name, model and config."""
+        by: dict[tuple[str, str, str], list[ResultRecord]] = defaultdict(list)
+        for r in self.held_out:
+            by[(r.name, r.model, r.config_hash())].append(r)
+        out = []
+        for row in self.rows:
+            recs = by.get((row.name, row.model, row.config_hash))
+            if recs:
+                pub = row.value("sum")[0]
+                new = float(np.mean([r.score.mean("sum") for r in recs]))
+                out.append((row_label(row), pub, new, new - pub, len(recs)))
+        return out
 
     @property
     def title(self) -> str:
@@ -219,6 +236,10 @@ class Board:
     def stem(self) -> str:
         """The file-name stem of this table's figures (a slug: task names are checked on read)."""
         return f"{self.task}-{self.task_hash[:12]}" if self.several else self.task
+
+
+#: What the board says of the held-out column.
+HELD_OUT_NOTE = 'Held-out test: the same models scored by the maintainers on test scenes drawn from a secret seed (the training scenes the same); a held-out SUM far above the public one is the sign of a model tuned to the public test split.'
 
 
 def _label(name: str, model: str, config: str, models: bool, configs: bool) -> str:
@@ -234,7 +255,12 @@ def group_rows(records: list[ResultRecord]) -> list[Board]:
     under one name give two rows (labelled with their model), and one model run with two configs
     gives two rows (labelled with their config hash)."""
     by: dict[tuple[str, str], dict[tuple[str, str, str], list[ResultRecord]]] = defaultdict(lambda: defaultdict(list))
+    held: dict[tuple[str, str], list[ResultRecord]] = defaultdict(list)
     for r in records:
+        twin = r.extra.get("held_out")
+        if isinstance(twin, dict) and isinstance(twin.get("public_hash"), str):
+            held[(r.task, twin["public_hash"])].append(r)   # beside its public table, never a table of its own
+            continue
         by[(r.task, r.task_hash)][(r.name, r.model, r.config_hash())].append(r)
     per_task = defaultdict(int)
     for task, _ in by:
@@ -250,7 +276,7 @@ def group_rows(records: list[ResultRecord]) -> list[Board]:
                     _label(n, m, c, len(n_models[n]) > 1, n_cfg[(n, m)] > 1))
                 for (n, m, c), rs in groups.items()]
         rows.sort(key=lambda row: (np.nan_to_num(row.value("sum")[0], nan=np.inf), row.label))
-        out.append(Board(task, h, rows, per_task[task] > 1))
+        out.append(Board(task, h, rows, per_task[task] > 1, held.get((task, h), [])))
     return out
 
 

@@ -20,7 +20,8 @@ from oostraj_bench.board.markdown import INTRO
 from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
 from oostraj_bench.board.overview import overview
 from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
-from oostraj_bench.board.rows import (BEST_ATTR, Board, Row, board_cells, distribution_cells, group_rows, row_label,
+from oostraj_bench.board.formatting import fmt_sig
+from oostraj_bench.board.rows import (BEST_ATTR, HELD_OUT_NOTE, Board, Row, board_cells, distribution_cells, group_rows, row_label,
                                       strata_table, table_headers)
 from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
                                            plan_heading, plan_is_deprecated)
@@ -165,6 +166,14 @@ def task_section(board: Board, figures: str | Path | None) -> str:
         parts.append("<p class='note'>" + "<br>".join(escape(n) for n in marks.notes) + "</p>")
     parts.append("<details><summary>All metrics (SUM distribution, MSE-P future, ADE-D, IoU, minFDE-6)</summary>"
                  + task_table(rows, main=False) + "</details>")
+    held = board.held_out_rows()
+    if held:
+        parts.append(f"<p class='note'><b>{escape(HELD_OUT_NOTE)}</b></p><table class='board heldout'><thead><tr>"
+                     "<th>Model</th><th>public SUM</th><th>held-out SUM</th><th>gap</th><th>held-out seeds</th></tr>"
+                     "</thead><tbody>" + "".join(
+                         f"<tr><td class='name'>{escape(label)}</td><td>{fmt_sig(pub)}</td><td>{fmt_sig(new)}</td>"
+                         f"<td>{gap:+.3g}</td><td>{n}</td></tr>" for label, pub, new, gap, n in held)
+                     + "</tbody></table>")
     head, body = strata_table(rows)
     if head:
         parts.append("<details><summary>SUM by stratum (windows in brackets)</summary><div class='scroll'>"

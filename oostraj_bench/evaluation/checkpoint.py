@@ -82,11 +82,13 @@ def read_meta(directory: str | Path) -> CheckpointMeta:
 
 
 def check_for_task(meta: CheckpointMeta, directory: str | Path, task: str, task_hash: str,
-                   model: str | None = None) -> None:
-    """Refuse a checkpoint trained on another task, other data, or for another model."""
+                   model: str | None = None, public_hash: str | None = None) -> None:
+    """Refuse a checkpoint trained on another task, other data, or for another model. With
+    ``public_hash`` (the data is the task's held-out twin: the same training scenes, test scenes
+    redrawn from a maintainer's secret seed), a checkpoint trained on that public data is accepted."""
     if meta.task != task:
         raise DataError(f"{directory}: checkpoint trained on task {meta.task!r}, not {task!r}")
-    if meta.task_hash != task_hash:
+    if meta.task_hash != task_hash and (public_hash is None or meta.task_hash != public_hash):
         raise DataError(f"{directory}: checkpoint trained on data {meta.task_hash[:12]}, but task {task!r} "
                         f"has data {task_hash[:12]} (regenerated or another config)")
     if model is not None and canonical_model(model) != canonical_model(meta.model):

@@ -96,14 +96,19 @@ def keep_checkpoint(task: TaskData, model: Any, model_spec: str, config: dict[st
     return meta
 
 
-def load_checkpoint(task: TaskData, directory: str | Path, model_spec: str | None = None):
-    """The model kept in ``directory``, checked against ``task`` (and ``model_spec`` if given).
+def load_checkpoint(task: TaskData, directory: str | Path, model_spec: str | None = None,
+                    public_hash: str | None = None):
+    """The model kept in ``directory``, checked against ``task`` (and ``model_spec`` if given; with
+    ``public_hash``, a checkpoint of the public data is accepted on ``task``'s held-out twin:
+    :func:`~oostraj_bench.evaluation.checkpoint.check_for_task`).
 
     Returns:
         (model, meta).
     """
     meta = read_meta(directory)
-    check_for_task(meta, directory, task.task, task.dataset.meta.content_hash, model_spec)
+    held_out = bool((task.dataset.meta.extra or {}).get("held_out_test"))
+    check_for_task(meta, directory, task.task, task.dataset.meta.content_hash, model_spec,
+                   public_hash if held_out else None)
     cls = load_model_class(meta.model)
     model = instantiate(cls, dict(meta.config), meta.seed, meta.model)
     supports_checkpoints(model, meta.model)

@@ -50,6 +50,7 @@ def evaluate(
     bootstrap_seed: int | None = None,
     keep: str | Path | None = None,
     control: str | None = None,
+    public_hash: str | None = None,
 ) -> ResultRecord:
     """Fit ``model_spec`` (``module:Class``) with ``config`` on ``task`` and score it on test.
 
@@ -72,6 +73,8 @@ def evaluate(
         keep: a directory to keep the fitted model in.
         control: score the model under a control (:mod:`~oostraj_bench.evaluation.controls`): the
             record is a control row, named with the control, never a submission.
+        public_hash: on a task's held-out twin, the public data's identity a ``checkpoint`` may
+            have been trained on.
 
     Returns:
         The :class:`~oostraj_bench.evaluation.results.ResultRecord` (not written: see
@@ -85,7 +88,7 @@ def evaluate(
     model_spec = canonical_model(model_spec) if model_spec is not None else None
     check_control(control)
     if checkpoint is not None:
-        model, meta = load_checkpoint(task, checkpoint, model_spec)
+        model, meta = load_checkpoint(task, checkpoint, model_spec, public_hash)
         model_spec, config, seed, timing = meta.model, dict(meta.config), meta.seed, dict(meta.timing)
         timing["from_checkpoint"] = 1.0
     else:

@@ -300,3 +300,48 @@ def record_paths(items: list[str]) -> list[Path]:
             raise DataError(f"{p}: no such record file or directory")
     return sorted(dict.fromkeys(out))
 
+
+
+def is_held_out(task: Any) -> bool:
+    """Whether ``task``'s data is a held-out twin (test scenes from a maintainer's secret seed)."""
+    return bool((task.dataset.meta.extra or {}).get("held_out_test"))
+
+
+def score_held_out(task: Any, rec: ResultRecord, path: Path, checkpoints: str | Path | None = None,
+                   bundle: Path | None = None) -> ResultRecord:
+    """``rec``'s model scored on ``task``, the held-out twin of the record's data: from its
+    checkpoint (the bundle's, or a kept one) where there is one, else refitted on the twin's
+    training split (the public one); the true-camera reference alike. The record returned is
+    marked held-out (``extra.held_out``: the public record's file name, data and SUM), named as
+    the public one.
+
+    Raises:
+        OostrajError: a predictions file (it covers the public test windows only), or a model
+            that cannot be re-run.
+    """
+    from oostraj_bench.evaluation.harness import evaluate, evaluate_reference
+    from oostraj_bench.evaluation.reference import REFERENCE_MODEL
+    from oostraj_bench.evaluation.threads import torch_threads
+
+    if rec.model == "predictions-file":
+        raise DataError(f"{path.name}: a predictions file covers the public test windows only: submit a model "
+                        "or a checkpoint to be scored on the held-out scenes")
+    n_boot, boot = n_boot_of(rec), rec.bootstrap_seed
+    if rec.reference and rec.model == REFERENCE_MODEL:
+        again = evaluate_reference(task, seed=rec.seed, n_boot=n_boot, bootstrap_seed=boot)
+    else:
+        name, control = _base_name(rec)
+        ck = (bundle / "checkpoints" / f"seed{rec.seed}") if bundle is not None else find_checkpoint(rec, checkpoints)
+        ck = ck if ck is not None and ck.is_dir() else None
+        with torch_threads(int(rec.extra.get("torch_threads", 1)), import_torch=False):
+            if ck is not None:
+                again = evaluate(task, None, checkpoint=ck, name=name, n_boot=n_boot, bootstrap_seed=boot,
+                                 control=control, public_hash=rec.task_hash)
+            else:
+                again = evaluate(task, rec.model, dict(rec.config), seed=rec.seed, name=name, n_boot=n_boot,
+                                 bootstrap_seed=boot, control=control)
+    again = dataclasses.replace(again, name=rec.name)
+    again.extra["held_out"] = {"public_record": path.name, "public_hash": rec.task_hash,
+                               "public_sum": rec.score.mean("sum"), "how": "checkpoint" if "from_checkpoint"
+                               in again.timing else ("reference" if rec.reference else "refit")}
+    return again

@@ -341,6 +341,7 @@ def score_held_out(task: Any, rec: ResultRecord, path: Path, checkpoints: str | 
                 again = evaluate(task, rec.model, dict(rec.config), seed=rec.seed, name=name, n_boot=n_boot,
                                  bootstrap_seed=boot, control=control)
     again = dataclasses.replace(again, name=rec.name)
+    again.extra["examples"] = []   # the held-out test truth stays with the maintainers (the seed is reused)
     again.extra["held_out"] = {"public_record": path.name, "public_hash": rec.task_hash,
                                "public_sum": rec.score.mean("sum"), "how": "checkpoint" if "from_checkpoint"
                                in again.timing else ("reference" if rec.reference else "refit")}

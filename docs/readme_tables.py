@@ -112,6 +112,10 @@ def findings(results: Path = RESULTS) -> str:
         below = [r.label for r in subs if _below_floor(r, floor)]
         if below:
             parts.append("not significantly better than the better floor (▼): " + ", ".join(below))
+        held = b.held_out_rows()
+        if held:
+            parts.append("on test scenes from the maintainers' secret seed: " + ", ".join(
+                f"{label} {fmt_sig(new)} (public {fmt_sig(pub)})" for label, pub, new, _, _ in held))
         lines.append(f"- **{b.task}**: " + "; ".join(parts) + ".")
     return "\n".join(lines + ["", FINDINGS_END])
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import secrets
 import socket
 import subprocess
 import sys
@@ -103,9 +104,16 @@ def _ray_cli() -> list[str]:
 
 @pytest.fixture(scope="module")
 def head_node(tmp_path_factory: pytest.TempPathFactory):
-    """A Ray head node on loopback, started as a user starts a cluster (``ray start --head``)."""
+    """A Ray head node on loopback, started as a user starts a cluster (``ray start --head``), with
+    its own authentication token (Ray 2.61 turns token authentication on by default, and a head
+    node needs its token before it starts: here a file of this test's, named by
+    ``RAY_AUTH_TOKEN_PATH`` for the head and every driver, never ``~/.ray``)."""
     pytest.importorskip("ray")
     port = _free_port()
+    token = tmp_path_factory.mktemp("ray-auth") / "token"
+    token.write_text(secrets.token_hex(32))
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RAY_AUTH_TOKEN_PATH", str(token))
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     env.pop("RAY_ADDRESS", None)
     start = _ray_cli() + ["start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
@@ -116,6 +124,7 @@ def head_node(tmp_path_factory: pytest.TempPathFactory):
         yield f"127.0.0.1:{port}"
     finally:
         subprocess.run(_ray_cli() + ["stop", "--force"], capture_output=True, env=env, timeout=120)
+        mp.undo()
 
 
 def _drivers(address: str) -> int:

@@ -32,13 +32,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _normalised(results: Path) -> dict[str, dict]:
     """Every record of ``results`` by file name, without what may differ between runs: timings,
-    peak memory, the date (and the batch check's own wall time)."""
+    peak memory, the date (and the batch check's own wall time), and the digest of a checkpoint
+    (only a fit that keeps one records it; the predictions' digest stays and must agree)."""
     out = {}
     for p in sorted(results.glob("*.json")):
         d = json.loads(p.read_text())
         for key in ("timing", "peak_rss_mb", "date"):
             d.pop(key)
         d["extra"].get("protocol", {}).pop("check_wall_s", None)
+        d["extra"].get("digests", {}).pop("checkpoint", None)
         out[p.name] = d
     return out
 

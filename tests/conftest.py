@@ -104,3 +104,17 @@ def synthetic_dataset(path: Path, n_scenes: int = 3, n_frames: int = 60, noise_m
 @pytest.fixture()
 def synth_path(tmp_path: Path) -> Path:
     return synthetic_dataset(tmp_path / "synth")
+
+
+def meanbox_predictions_file(task, path: Path) -> Path:
+    """A predictions file (``.npz``) of MeanBox fitted on ``task``'s training windows, for every
+    test window: what a predictions-file submission hands in."""
+    from oostraj_bench.baselines.constant import MeanBox
+
+    model = MeanBox()
+    model.fit(task.train)
+    pred = model.predict(task.test.inputs)
+    np.savez(path, task_hash=np.array(task.dataset.meta.content_hash),
+             window_id=task.test.inputs.window_id.astype(str), denoised_box=pred.denoised_box,
+             future_box=pred.future_box)
+    return path

@@ -8,10 +8,9 @@ import shutil
 import tomllib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from oostraj_bench.baselines.constant import MeanBox
+from conftest import meanbox_predictions_file
 from oostraj_bench.cli import main
 
 TASK = "tiny-test"
@@ -68,13 +67,7 @@ def test_a_model_bundle_round_trip(tiny_dataset: Path, fresh_data: Path, tmp_pat
 
 def test_a_predictions_bundle_round_trip(tiny_task, tiny_dataset: Path, fresh_data: Path, tmp_path: Path,
                                          capsys) -> None:
-    model = MeanBox()
-    model.fit(tiny_task.train)
-    pred = model.predict(tiny_task.test.inputs)
-    file = tmp_path / "mine.npz"
-    np.savez(file, task_hash=np.array(tiny_task.dataset.meta.content_hash),
-             window_id=tiny_task.test.inputs.window_id.astype(str), denoised_box=pred.denoised_box,
-             future_box=pred.future_box)
+    file = meanbox_predictions_file(tiny_task, tmp_path / "mine.npz")
     bundle = tmp_path / "bundle"
     code, _, err = _run(capsys, "submit", "--task", TASK, "--data", str(tiny_dataset), "--predictions", str(file),
                         "--out", str(bundle), "--n-boot", "40", "--no-progress")

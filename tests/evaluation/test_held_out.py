@@ -8,11 +8,9 @@ import copy
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from conftest import TINY_CONFIG
-from oostraj_bench.baselines.constant import MeanBox
+from conftest import TINY_CONFIG, meanbox_predictions_file
 from oostraj_bench.cli import main
 from oostraj_bench.data.storage import read_meta
 from oostraj_bench.evaluation.harness import evaluate_and_write
@@ -87,13 +85,7 @@ def test_a_bundle_scored_on_held_out_scenes_sits_beside_its_public_row(tiny_task
 
 def test_a_predictions_file_cannot_be_scored_on_held_out_scenes(tiny_task, tiny_dataset: Path, held_out: Path,
                                                                 tmp_path: Path, capsys) -> None:
-    model = MeanBox()
-    model.fit(tiny_task.train)
-    pred = model.predict(tiny_task.test.inputs)
-    file = tmp_path / "mine.npz"
-    np.savez(file, task_hash=np.array(tiny_task.dataset.meta.content_hash),
-             window_id=tiny_task.test.inputs.window_id.astype(str), denoised_box=pred.denoised_box,
-             future_box=pred.future_box)
+    file = meanbox_predictions_file(tiny_task, tmp_path / "mine.npz")
     bundle = tmp_path / "bundle"
     assert _run(capsys, "submit", "--task", TASK, "--data", str(tiny_dataset), "--predictions", str(file),
                 "--out", str(bundle), "--n-boot", "40", "--no-progress")[0] == 0

@@ -7,10 +7,9 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from oostraj_bench.baselines.constant import MeanBox
+from conftest import meanbox_predictions_file
 from oostraj_bench.cli import main
 from oostraj_bench.evaluation.harness import evaluate_and_write, evaluate_reference
 from oostraj_bench.evaluation.results import read_record, write_record
@@ -30,12 +29,7 @@ def published(tiny_task, tiny_dataset: Path, tmp_path_factory: pytest.TempPathFa
     evaluate_and_write(tiny_task, "baselines.rig_pose:RigPose", res, n_boot=40,
                        keep=root / "checkpoints" / TASK / "RigPose")
     write_record(res, evaluate_reference(tiny_task, n_boot=40))
-    model = MeanBox()
-    model.fit(tiny_task.train)
-    pred = model.predict(tiny_task.test.inputs)
-    np.savez(res / "mine.npz", task_hash=np.array(tiny_task.dataset.meta.content_hash),
-             window_id=tiny_task.test.inputs.window_id.astype(str), denoised_box=pred.denoised_box,
-             future_box=pred.future_box)
+    meanbox_predictions_file(tiny_task, res / "mine.npz")
     code = main(["score", "--task", TASK, "--data", str(tiny_dataset), "--predictions",
                  str(res / "mine.npz"), "--results", str(res), "--n-boot", "40", "--no-progress"])
     assert code == 0

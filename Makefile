@@ -57,8 +57,10 @@ demo: $(STAMP)
 	$(BIN)/oostraj leaderboard --results $(DEMO)/results --out $(DEMO)/leaderboard.md --html $(DEMO)/index.html
 	cat $(DEMO)/leaderboard.md
 
+# Two test processes, one per core (pytest-xdist), each test file in one of them (module fixtures
+# are built once); tests/conftest.py keeps each to one BLAS/torch thread.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py

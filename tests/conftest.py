@@ -2,6 +2,16 @@
 
 from __future__ import annotations
 
+import os
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Two test processes share the two cores (``make test`` runs ``pytest -n 2``): each keeps to
+    # one intra-op thread of its own (torch's OpenMP pool, OpenBLAS), before numpy or torch is
+    # imported, so that neither spins waiting on a core the other holds (a 2-thread torch fit
+    # beside a busy process ran 6 times slower). The processes a test starts inherit it.
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
 import copy
 from pathlib import Path
 

@@ -5,13 +5,16 @@ count, noted in the record; ``generate`` joins a named cluster too and writes th
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import os
 import secrets
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -109,7 +112,9 @@ def head_node(tmp_path_factory: pytest.TempPathFactory):
     """A Ray head node on loopback, started as a user starts a cluster (``ray start --head``), with
     its own authentication token (Ray 2.61 turns token authentication on by default, and a head
     node needs its token before it starts: here a file of this test's, named by
-    ``RAY_AUTH_TOKEN_PATH`` for the head and every driver, never ``~/.ray``)."""
+    ``RAY_AUTH_TOKEN_PATH`` for the head and every driver, never ``~/.ray``). Started with
+    ``--block`` in a process group of its own, which the teardown ends: ``ray stop`` would end
+    every Ray on the machine, another test process's included."""
     pytest.importorskip("ray")
     port = _free_port()
     token = tmp_path_factory.mktemp("ray-auth") / "token"
@@ -118,14 +123,23 @@ def head_node(tmp_path_factory: pytest.TempPathFactory):
     mp.setenv("RAY_AUTH_TOKEN_PATH", str(token))
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     env.pop("RAY_ADDRESS", None)
-    start = _ray_cli() + ["start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
-                          "--include-dashboard", "false", "--disable-usage-stats"]
-    res = subprocess.run(start, capture_output=True, text=True, env=env, timeout=180)
-    assert res.returncode == 0, res.stderr[-2000:]
+    start = _ray_cli() + ["start", "--head", "--block", "--node-ip-address", "127.0.0.1", "--port", str(port),
+                          "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats"]
+    log = tmp_path_factory.mktemp("ray-head") / "head.log"
+    with open(log, "w") as out:
+        head = subprocess.Popen(start, stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    address = f"127.0.0.1:{port}"
     try:
-        yield f"127.0.0.1:{port}"
+        deadline = time.monotonic() + 180
+        while "Ray runtime started" not in log.read_text():      # what ray start prints once it is up
+            assert head.poll() is None, log.read_text()[-2000:]
+            assert time.monotonic() < deadline, "the Ray head did not start in 180 s"
+            time.sleep(1)
+        yield address
     finally:
-        subprocess.run(_ray_cli() + ["stop", "--force"], capture_output=True, env=env, timeout=120)
+        with contextlib.suppress(ProcessLookupError):   # as ray stop --force does, to this cluster alone
+            os.killpg(head.pid, signal.SIGKILL)
+        head.wait(timeout=60)
         mp.undo()
 
 

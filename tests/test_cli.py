@@ -265,7 +265,7 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
     assert overview.count("<tr") == 3 and "<a href='#tiny-test'>tiny-test</a>" in overview   # header + 2 models
     main = html.split("<table class='board main'>", 1)[1].split("</table>", 1)[0]
     assert main.count("<tr") == 3 and "<th>MSE-P</th>" in main and "IoU" not in main       # the main columns only
-    assert "<details><summary>All metrics" in html and "<th>IoU-D</th>" in html           # the rest, one click away
+    assert "<details><summary>All metrics" in html and "<th>IoU-D [95% CI]</th>" in html   # the rest, one click away
     assert "<nav><ul><li><a href='#overview'>" in html and "tiny-test-horizon.png" in html
     assert "SUM by stratum" in html and "reason=" in html
     assert (home / "site" / "tiny-test-horizon.png").is_file()
@@ -305,7 +305,7 @@ def test_html_board_renders(home: Path, tiny_dataset: Path, capsys) -> None:
           Array.from(t.tHead.rows[0].cells).filter(function (h) { return h.textContent === label; })[0].click();
           return names();
         };
-        out.initial = names(); out.sum1 = click('SUM'); out.sum2 = click('SUM'); out.model = click('Model');
+        out.initial = names(); out.sum1 = click('SUM [95% CI]'); out.sum2 = click('SUM [95% CI]'); out.model = click('Model');
       } catch (e) { out.errors.push('probe: ' + e); }
       var pre = document.createElement('pre'); pre.id = 'probe'; pre.textContent = JSON.stringify(out);
       document.body.appendChild(pre);
@@ -432,8 +432,8 @@ references = ["SensorConstant"]
     assert "### Table 1: comparison" in text
     table = text.split("### Table 1: comparison")[1]
     row = next(line for line in table.splitlines() if line.startswith("| OOSTraj |"))
-    assert "±" in row and row.rstrip().endswith("| 2 |")
-    assert "| *SensorConstant* (reference) |" in table
+    assert row.split("|")[2].strip().count("[") == 1 and row.rstrip().endswith("| 2 |")   # SUM [95% CI] over 2 seeds
+    assert "| *SensorConstant* (for comparison) |" in table
     assert "<h3>Table 1: comparison</h3>" in (home / "board" / "index.html").read_text()
     plan.write_text(plan.read_text().replace('rows = ["Vanilla GRU", "OOSTraj"]', 'rows = ["LSTM"]'))
     code, _, err = run(capsys, "run-plan", str(plan), "--results", str(res), "--data", data)

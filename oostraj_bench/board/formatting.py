@@ -25,14 +25,22 @@ def fmt_sig(value: float, sig: int = SIG_DIGITS) -> str:
 
 
 def fmt_interval(mean: float, lo: float, hi: float, sig: int = SIG_DIGITS) -> str:
-    """``mean [lo, hi]``, the bounds with the decimals of the mean (``n/a`` where the mean is not
-    finite; the bracket left out where the bounds are not)."""
+    """``mean [lo, hi]``, each with ``sig`` significant digits of its own (``n/a`` where the mean
+    is not finite; the bracket left out where the bounds are not): 65.2 [38.4, 117], not
+    [38.4, 116.7]; 0.0000291 [0, 0.0000852], not [0.000000, ...]."""
     if not math.isfinite(mean):
         return "n/a"
-    d = decimals_for(mean, sig)
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        return f"{mean:.{d}f}"
-    return f"{mean:.{d}f} [{lo:.{d}f}, {hi:.{d}f}]"
+        return fmt_sig(mean, sig)
+    return f"{fmt_sig(mean, sig)} [{fmt_sig(lo, sig)}, {fmt_sig(hi, sig)}]"
+
+
+#: The one interval convention of the board, named in its column headers.
+INTERVAL = "95% CI"
+#: What it means, for the board's notes and the headers' tooltips.
+INTERVAL_NOTE = ("Brackets: the 95% bootstrap interval of the mean: over test scenes for one seed; for several "
+                 "seeds (SUM only), over scenes and seeds (two-level bootstrap); a row of several seeds shows "
+                 "the other metrics' mean over seeds, without an interval.")
 
 
 def md_escape(text: str) -> str:

@@ -6,13 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from oostraj_bench.board.figures import examples_png, horizon_figure
-from oostraj_bench.board.formatting import md_escape
-from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
-from oostraj_bench.board.overview import overview
+from oostraj_bench.board.formatting import INTERVAL_NOTE, md_escape
+from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, row_marks
+from oostraj_bench.board.overview import BLOCKS, OVERVIEW_NOTE, PARTIAL_HEADING, cell_text, overview
 from oostraj_bench.board.plan_tables import render_tables
 from oostraj_bench.board.formatting import fmt_sig
 from oostraj_bench.board.rows import (HELD_OUT_NOTE, Board, Row, board_cells, distribution_cells, group_rows, row_label,
-                                      strata_table, table_headers)
+                                      STRATA_NOTE, strata_table, table_headers)
 from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
                                            plan_heading, plan_is_deprecated)
 from oostraj_bench.evaluation.results import ResultRecord
@@ -23,17 +23,15 @@ INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower
          "SUM, MSE-D and MSE-P are the paper's metrics exactly as the released code computes them "
          "(mean squared pixel error / 2048; MSE-P over all observed + predicted steps); ADE/FDE are "
          "box-centre distances in pixels; minADE-6/minFDE-6 the best of at most 6 modes, the miss rate "
-         "the share of windows whose every mode ends over 64 px off. Brackets: 95% scene-level bootstrap "
-         "interval (one seed); for several seeds SUM's two-level (scenes and seeds) bootstrap interval, the other "
-         "metrics' min..max over seeds; three significant digits. Floors (MeanBox, "
-         "ContextMean, NearestContext) ignore the target's sensor track, or read it only to pick the context "
-         "agent nearest the target; a submission that does not beat the better floor "
-         "is marked ▼, one within the noise of the submission above it ≈ (95% paired scene bootstrap of "
-         "the SUM difference), one whose fit read the training cameras ◎, one a fit of which the wall-clock "
-         "safety stopped ⏱, one whose seeds come from different commits ⚑, one whose per-window protocol "
-         "was not checked with a footnote symbol. A row whose records oostraj verify scored again and found "
-         "the same (the verification manifest, leaderboard/verified.json) is marked ✓ (✓k/n: k of its n "
-         "seeds); a row without it is self-reported. "
+         "the share of windows whose every mode ends over 64 px off. " + INTERVAL_NOTE + " Three significant "
+         "digits. Floors (MeanBox, ContextMean, NearestContext) ignore the target's sensor track, or read it only "
+         "to pick the context agent nearest the target; a submission not significantly better than the better "
+         "floor is marked ▼ (95% paired scene bootstrap of the SUM difference), and each submission's Rank is the "
+         "range of ranks the same test allows it against every other submission; one whose fit read the training "
+         "cameras is marked ◎, one a fit of which the wall-clock safety stopped ⏱, one whose seeds come from "
+         "different commits ⚑, one whose per-window protocol was not checked with a footnote symbol. A row whose "
+         "records oostraj verify scored again and found the same (the verification manifest, "
+         "leaderboard/verified.json) is marked ✓ (✓k/n: k of its n seeds); a row without it is self-reported. "
          "Each task's full metrics (the SUM distribution: its median window, the worst 1%'s share; "
          "MSE-P of the future alone; IoU) and its SUM by stratum are folded below its main table.")
 
@@ -41,14 +39,16 @@ INTRO = ("Rendered by `oostraj leaderboard` from the result records alone. Lower
 def _md_table(rows: list[Row], main: bool) -> list[str]:
     marks = row_marks(rows)
     headers = table_headers(rows, main)
-    lines = ["| Model | Seeds | " + " | ".join(headers) + " |", "|---|---|" + "---|" * len(headers)]
-    for row, row_cells, syms in zip(rows, board_cells(rows, main), marks.symbols):
+    ranks = rank_ranges(rows) if main else [None] * len(rows)
+    rank_head, rank_rule = ("Rank | ", "---|") if main else ("", "")
+    lines = [f"| Model | {rank_head}Seeds | " + " | ".join(headers) + " |", f"|---|{rank_rule}---|" + "---|" * len(headers)]
+    for row, row_cells, syms, rank in zip(rows, board_cells(rows, main), marks.symbols, ranks):
         cells = [f"**{text}**" if best else text for _, text, best in row_cells]
         if not main:
             cells[1:1] = [text for _, text in distribution_cells(row)]
         mark = (" " + " ".join(syms)) if syms else ""
-        lines.append(f"| {md_escape(row_label(row))} <code>{md_escape(row.model)}</code>{mark} | {len(row.records)} | "
-                     + " | ".join(cells) + " |")
+        lines.append(f"| {md_escape(row_label(row))} <code>{md_escape(row.model)}</code>{mark} | "
+                     + (f"{rank_text(rank)} | " if main else "") + f"{len(row.records)} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -56,16 +56,22 @@ def _md_overview(boards: list[Board]) -> list[str]:
     ov = overview(boards)
     if not ov.rows:
         return []
-    lines = ["## Overview", "", "Test SUM of every model on each current task (mean over seeds; the task's table has "
-             "the intervals). Bold: the task's best submission; ▼: does not beat the task's better floor; –: not "
-             "scored there. References first, then submissions by mean rank, floors last.", "",
-             "| Model | " + " | ".join(f"[{md_escape(t)}](#{a})" + (" (fixed camera)" if fixed_camera(i) else "")
-                                       for t, a, i in zip(ov.tasks, ov.anchors, ov.ids)) + " |",
-             "|---|" + "---|" * len(ov.tasks)]
-    for r in ov.rows:
+    head = ["| Model | mean rank | " + " | ".join(f"[{md_escape(t)}](#{a})" + (" (fixed camera)" if fixed_camera(i) else "")
+                                                for t, a, i in zip(ov.tasks, ov.anchors, ov.ids)) + " |",
+            "|---|---|" + "---|" * len(ov.tasks)]
+
+    def line(r) -> str:
         name = md_escape(r.label) + {"reference": " *(reference)*", "floor": " *(floor)*", "control": " *(control)*"}.get(r.kind, "")
-        cells = [(f"**{c.text}**" if c.best else c.text) + (f" {BELOW_FLOOR}" if c.below_floor else "") for c in r.cells]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        cells = [(f"**{cell_text(c)}**" if c.best else cell_text(c)) + (f" {BELOW_FLOOR}" if c.below_floor else "")
+                 for c in r.cells]
+        rank = f"{r.mean_rank:.1f}" if r.block == "ranked" else "–"
+        return f"| {name} | {rank} | " + " | ".join(cells) + " |"
+
+    lines = ["## Overview", "", OVERVIEW_NOTE, "", *head]
+    lines += [line(r) for b in BLOCKS[:-1] for r in ov.block(b)]
+    partial = ov.block("partial")
+    if partial:
+        lines += ["", f"**{PARTIAL_HEADING}**", "", *head, *(line(r) for r in partial)]
     return lines + [""]
 
 
@@ -82,8 +88,9 @@ def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
     lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
     lines += _md_table(rows, main=True) + [""]
     marks = row_marks(rows)
-    if marks.notes:
-        lines += [f"- {md_escape(n)}" for n in marks.notes] + [""]
+    notes = marks.notes + ([RANK_NOTE] if any(r is not None for r in rank_ranges(rows)) else [])
+    if notes:
+        lines += [f"- {md_escape(n)}" for n in notes] + [""]
     lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]
     held = board.held_out_rows()
     if held:
@@ -93,7 +100,7 @@ def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
                   for label, pub, new, gap, n in held] + [""]
     head, body = strata_table(rows)
     if head:
-        lines += ["<details><summary>SUM by stratum (windows in brackets)</summary>", "",
+        lines += [f"<details><summary>{STRATA_NOTE}</summary>", "",
                   "| Model | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
         lines += [f"| {md_escape(name)} | " + " | ".join(cells) + " |" for name, cells in body]
         lines += ["", "</details>", ""]
@@ -140,6 +147,6 @@ def _md_plan_tables(plans: list, records: list[ResultRecord]) -> list[str]:
     lines: list[str] = []
     for p in plans:
         if p.tables:
-            lines += [f"## {plan_heading(p)}", "", "Mean ± standard deviation over seeds of each model's test figures.", ""]
+            lines += [f"## {plan_heading(p)}", "", f"{INTERVAL_NOTE} Bold: the task's best submission.", ""]
             lines += render_tables(p, records)
     return lines

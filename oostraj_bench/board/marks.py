@@ -1,7 +1,8 @@
 """The marks of a table's rows, from the records' per-scene SUM sums.
 
-A submission that does not beat the better floor, or whose difference from the submission above
-it is within the noise, is marked; both by a paired scene bootstrap of the SUM difference
+A submission that is not significantly better than the better floor is marked, and every
+submission gets a rank range, the ranks the noise allows it (:func:`rank_ranges`); both by a
+paired scene bootstrap of the SUM difference
 (:func:`~oostraj_bench.evaluation.bootstrap.paired_cluster_bootstrap`). A submission whose
 per-window protocol the harness did not check (a predictions file, a record older than the
 check) is marked too, with the reason in a footnote.
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oostraj_bench.board.formatting import fmt_sig
 from oostraj_bench.board.rows import PROTOCOL_SYMBOLS, Row
 from oostraj_bench.evaluation.bootstrap import Estimate, paired_cluster_bootstrap
 
@@ -22,7 +24,7 @@ MARK_N_BOOT, MARK_SEED, MARK_LEVEL = 1000, 0, 0.95
 
 
 #: The marks of a row, after its model name.
-BELOW_FLOOR, TIED = "▼", "≈"
+BELOW_FLOOR = "▼"
 #: A submission whose fit read the training windows' true cameras; one a fit of which the
 #: wall-clock safety stopped; one whose seeds were fitted by different commits.
 TRAINING_CAMERAS, CAPPED, MIXED_COMMITS = "◎", "⏱", "⚑"
@@ -57,11 +59,10 @@ class Marks:
 def row_marks(rows: list[Row]) -> Marks:
     """The marks of ``rows`` (sorted by SUM) on one table.
 
-    A submission row is marked :data:`BELOW_FLOOR` where it does not beat the better floor (the
-    floor row of lower mean SUM): the 95% paired scene-bootstrap interval of mean SUM (row) - mean
-    SUM (floor) is not entirely below 0; and :data:`TIED` where its difference from the nearest
-    submission row above it is within that noise (the interval contains 0). Rows without
-    per-scene sums (records older than them) are not marked. A submission whose fit read the
+    A submission row is marked :data:`BELOW_FLOOR` where it is not significantly better than the
+    better floor (the floor row of lower mean SUM): the 95% paired scene-bootstrap interval of
+    mean SUM (row) - mean SUM (floor) is not entirely below 0. Rows without per-scene sums
+    (records older than them) are not marked. A submission whose fit read the
     training cameras, one a fit of which the wall-clock safety stopped, and one whose seeds come
     from different commits are marked :data:`TRAINING_CAMERAS`, :data:`CAPPED` and
     :data:`MIXED_COMMITS`. A submission whose per-window protocol was not checked gets a footnote
@@ -75,8 +76,7 @@ def row_marks(rows: list[Row]) -> Marks:
     refs = [r for r in rows if r.reference and not r.untuned and r.scene_sums() is not None]
     reference = refs[0] if refs else None
     reasons: dict[str, str] = {}
-    above: Row | None = None
-    used_floor = used_tie = False
+    used_floor = False
     used_flags: set[str] = set()
     for i, row in enumerate(rows):
         if row.verified:
@@ -92,12 +92,6 @@ def row_marks(rows: list[Row]) -> Marks:
                 symbols[i].append(BELOW_FLOOR)
                 tips[i].append(f"SUM minus {best_floor.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
                 used_floor = True
-        if above is not None:
-            d = paired_difference(row, above)
-            if d is not None and d.lo <= 0 <= d.hi:
-                symbols[i].append(TIED)
-                tips[i].append(f"SUM minus {above.label}: {d.mean:.3g} [{d.lo:.3g}, {d.hi:.3g}]")
-                used_tie = True
         if reference is not None:
             d = paired_difference(row, reference)
             if d is not None and d.hi < 0:
@@ -116,16 +110,12 @@ def row_marks(rows: list[Row]) -> Marks:
             if reason not in reasons and len(reasons) < len(PROTOCOL_SYMBOLS):
                 reasons[reason] = PROTOCOL_SYMBOLS[len(reasons)]
             symbols[i].append(reasons.get(reason, PROTOCOL_SYMBOLS[-1]))
-        above = row
     pct = f"{MARK_LEVEL:.0%}"
     if used_floor:
         assert best_floor is not None
-        notes.append(f"{BELOW_FLOOR} does not beat the better floor ({best_floor.label}, SUM "
-                     f"{best_floor.value('sum')[0]:.4g}): the {pct} paired scene-bootstrap interval of the SUM "
-                     "difference is not entirely below 0.")
-    if used_tie:
-        notes.append(f"{TIED} within the noise of the submission above it: the {pct} paired scene-bootstrap "
-                     "interval of the SUM difference contains 0.")
+        notes.append(f"{BELOW_FLOOR} not significantly better than the better floor ({best_floor.label}, SUM "
+                     f"{fmt_sig(best_floor.value('sum')[0])}): the {pct} paired scene-bootstrap interval of the SUM "
+                     "difference is not entirely below 0 (its mean may still be lower).")
     for sym, note in ((BEATS_REFERENCE, "below the true-camera reference: the 95% paired scene-bootstrap interval of "
                        "the SUM difference is entirely below 0 (the reference is not a bound)"),
                       (TRAINING_CAMERAS, "its fit read the training windows' true cameras (the rig), as the "
@@ -141,3 +131,48 @@ def row_marks(rows: list[Row]) -> Marks:
     for reason, sym in reasons.items():
         notes.append(f"{sym} per-window protocol not checked: {reason}.")
     return Marks(symbols, tips, notes)
+
+
+#: What a task table's rank column says (Markdown and HTML alike).
+RANK_NOTE = ("Rank: the ranks among the submissions that the noise allows a row: from 1 + the number of "
+             "submissions significantly better than it to the number of submissions not significantly worse "
+             "(95% paired scene bootstrap of each pair's SUM difference); rows whose ranges overlap are not "
+             "told apart by the test scenes.")
+
+
+def rank_ranges(rows: list[Row]) -> list[tuple[int, int] | None]:
+    """Per row of a table, its rank range among the submissions (1 = best), or None for a
+    reference, a floor, a control and a submission without per-scene sums.
+
+    With the N submissions that have per-scene sums, a row's range runs from 1 + the number of
+    them significantly better than it (the 95% paired scene-bootstrap interval of their SUM
+    minus its SUM entirely below 0) to N - the number significantly worse (entirely above 0):
+    every pair is compared, so that a tie group shows as rows sharing ranks, whatever lies
+    between them in the table's order.
+    """
+    ranked = [i for i, r in enumerate(rows) if r.submission and r.scene_sums() is not None]
+    better = {i: 0 for i in ranked}
+    worse = {i: 0 for i in ranked}
+    for a_pos, a in enumerate(ranked):
+        for b in ranked[a_pos + 1:]:
+            d = paired_difference(rows[a], rows[b])          # SUM(a) - SUM(b)
+            if d is None:
+                continue
+            if d.hi < 0:
+                better[b] += 1
+                worse[a] += 1
+            elif d.lo > 0:
+                better[a] += 1
+                worse[b] += 1
+    n = len(ranked)
+    out: list[tuple[int, int] | None] = [None] * len(rows)
+    for i in ranked:
+        out[i] = (1 + better[i], n - worse[i])
+    return out
+
+
+def rank_text(r: tuple[int, int] | None) -> str:
+    """A rank range as a table shows it: "1", "2–4"; "–" for none."""
+    if r is None:
+        return "–"
+    return str(r[0]) if r[0] == r[1] else f"{r[0]}–{r[1]}"

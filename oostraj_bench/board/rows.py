@@ -4,7 +4,7 @@ model, config), with the values and cells each column shows.
 Rows are sorted by SUM (the paper's headline); the best value of each column is in bold. Every
 figure is ``mean [lo, hi]`` with its 95% scene-level bootstrap interval; where a model has records
 for several seeds, the mean over seeds is shown, SUM with its two-level (scenes and seeds)
-bootstrap interval, the other metrics with their spread (min..max). Beside SUM:
+bootstrap interval, the other metrics without an interval (:meth:`Row.value`). Beside SUM:
 the median window SUM and the share of SUM held by the worst 1% of windows. The floors
 (:data:`FLOOR_MODELS`, predictions that ignore the target's sensor track) are reference rows; the
 marks a submission row gets are :mod:`oostraj_bench.board.marks`'.
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from oostraj_bench.board.formatting import fmt_interval, fmt_sig
+from oostraj_bench.board.formatting import INTERVAL, fmt_interval, fmt_sig
 from oostraj_bench.evaluation.record_checks import VERIFIED_KEY
 from oostraj_bench.evaluation.bootstrap import two_level_bootstrap
 from oostraj_bench.evaluation.results import ResultRecord
@@ -50,10 +50,17 @@ MAIN_KEYS = frozenset({"sum", "mse_d", "mse_p", "ade_p", "fde_p", "min_ade_k", "
 
 def board_columns(rows: list["Row"], main: bool = False) -> tuple[tuple[str, str], ...]:
     """The metric columns of a task's board: :data:`COLUMNS`, plus :data:`MULTIMODAL_COLUMNS`
-    where one of its rows predicts several modes; with ``main``, only :data:`MAIN_KEYS`."""
-    multi = any("min_ade_k" in r.score.metrics for row in rows for r in row.records)
+    where one of its rows predicts several modes; with ``main``, only :data:`MAIN_KEYS`, and the
+    multi-modal ones only where most of the table's submissions have them (a column that is n/a
+    for nearly every row stays in the full table)."""
+    has = lambda row: any("min_ade_k" in r.score.metrics for r in row.records)
+    multi = any(has(row) for row in rows)
     cols = COLUMNS + (MULTIMODAL_COLUMNS if multi else ())
-    return tuple(c for c in cols if c[0] in MAIN_KEYS) if main else cols
+    if not main:
+        return cols
+    subs = [row for row in rows if row.submission]
+    most = bool(subs) and 2 * sum(has(row) for row in subs) > len(subs)
+    return tuple(c for c in cols if c[0] in MAIN_KEYS and (most or c not in MULTIMODAL_COLUMNS))
 
 
 #: The SUM distribution columns shown beside SUM (``score.distribution``): key, header.
@@ -91,21 +98,23 @@ class Row:
         self.label = self.label or self.name
 
     def value(self, metric: str) -> tuple[float, float, float]:
-        """(mean, lo, hi): the interval for one seed; for several, SUM's two-level (scenes and
-        seeds) bootstrap interval where every record has its per-scene sums
-        (:func:`~oostraj_bench.evaluation.bootstrap.two_level_bootstrap`), else the min..max over seeds."""
+        """(mean, lo, hi) with the board's one interval (:data:`~oostraj_bench.board.formatting.INTERVAL`):
+        for one seed its 95% scene-bootstrap interval; for several the mean over seeds, with SUM's
+        two-level (scenes and seeds) bootstrap interval where every record has its per-scene sums
+        (:func:`~oostraj_bench.evaluation.bootstrap.two_level_bootstrap`) and no interval (NaN
+        bounds) otherwise: the spread of a few seeds is not an interval of the mean."""
         ms = [r.score.metrics.get(metric) for r in self.records]
         ms = [m for m in ms if m is not None]
         if not ms:
             return (float("nan"),) * 3
         if len(ms) == 1:
             return ms[0].mean, ms[0].lo, ms[0].hi
-        means = np.array([m.mean for m in ms])
+        mean = float(np.mean([m.mean for m in ms]))
         if metric == "sum":
             two = self.two_level_sum()
             if two is not None:
-                return float(means.mean()), two.lo, two.hi
-        return float(means.mean()), float(means.min()), float(means.max())
+                return mean, two.lo, two.hi
+        return mean, float("nan"), float("nan")
 
     def two_level_sum(self):
         """SUM's two-level bootstrap over scenes and seeds (an :class:`Estimate`), or None where a
@@ -303,20 +312,34 @@ def row_label(row: Row) -> str:
 BOARD_STRATA = ("agent_type", "reason", "noise", "n_context")
 
 
+def stratum_sum(row: Row, kind: str, label: str) -> tuple[float, int] | None:
+    """(mean SUM, windows) of one stratum of ``row``: the mean over the row's seeds, as its
+    headline SUM is, so that the strata's window-weighted mean is the headline; None where a
+    seed's record lacks the stratum or the seeds disagree on its windows."""
+    es = [r.score.strata.get(kind, {}).get(label, {}).get("sum") for r in row.records]
+    if not es or any(e is None for e in es) or len({e.n_windows for e in es}) != 1:
+        return None
+    return float(np.mean([e.mean for e in es])), int(es[0].n_windows)
+
+
+#: What the SUM-by-stratum table shows, for its heading.
+STRATA_NOTE = "SUM by stratum: the mean over the row's seeds, as its headline SUM (windows in brackets)"
+
+
 def strata_table(rows: list[Row]) -> tuple[list[str], list[tuple[str, list[str]]]]:
-    """Header ``kind=label`` columns and, per row, the SUM (first seed) of each stratum."""
+    """Header ``kind=label`` columns and, per row, each stratum's SUM: the mean over the row's
+    seeds (:func:`stratum_sum`), with its windows."""
     cols: list[tuple[str, str]] = []
     for kind in BOARD_STRATA:
-        labels = sorted({lab for row in rows for lab in row.records[0].score.strata.get(kind, {})},
+        labels = sorted({lab for row in rows for r in row.records for lab in r.score.strata.get(kind, {})},
                         key=lambda s: (len(s), s))
         cols += [(kind, lab) for lab in labels]
     body = []
     for row in rows:
-        strata = row.records[0].score.strata
         cells = []
         for kind, lab in cols:
-            e = strata.get(kind, {}).get(lab, {}).get("sum")
-            cells.append("n/a" if e is None else f"{fmt_sig(e.mean)} ({e.n_windows})")
+            got = stratum_sum(row, kind, lab)
+            cells.append("n/a" if got is None else f"{fmt_sig(got[0])} ({got[1]})")
         body.append((row.label, cells))
     return [f"{k}={v}" for k, v in cols], body
 
@@ -351,10 +374,8 @@ def board_cells(rows: list[Row], main: bool = False) -> list[list[tuple[float, s
 
 def table_headers(rows: list[Row], main: bool) -> list[str]:
     """The metric headers of a task's table (``main``: its main columns; else every column, the
-    SUM distribution's two after SUM)."""
-    headers = [h for _, h in board_columns(rows, main)]
+    SUM distribution's two after SUM), each column with an interval named so: "SUM [95% CI]"."""
+    headers = [f"{h} [{INTERVAL}]" if key == "sum" or not main else h for key, h in board_columns(rows, main)]
     if not main:
         headers[1:1] = [h for _, h in DISTRIBUTION_COLUMNS]
     return headers
-
-

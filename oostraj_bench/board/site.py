@@ -17,12 +17,12 @@ from pathlib import Path
 
 from oostraj_bench.board.figures import examples_png, horizon_figure, short_label
 from oostraj_bench.board.markdown import INTRO
-from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
-from oostraj_bench.board.overview import overview
+from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, row_marks
+from oostraj_bench.board.overview import BLOCKS, OVERVIEW_NOTE, PARTIAL_HEADING, cell_text, overview
 from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
-from oostraj_bench.board.formatting import fmt_sig
+from oostraj_bench.board.formatting import INTERVAL_NOTE, fmt_sig
 from oostraj_bench.board.rows import (BEST_ATTR, HELD_OUT_NOTE, Board, Row, board_cells, distribution_cells, group_rows, row_label,
-                                      strata_table, table_headers)
+                                      STRATA_NOTE, strata_table, table_headers)
 from oostraj_bench.board.task_info import (FIXED_CAMERA_NOTE, as_plans, deprecation, fixed_camera, ordered,
                                            plan_heading, plan_is_deprecated)
 from oostraj_bench.board.task_info import summary as task_summary
@@ -97,21 +97,27 @@ def _tag(row: Row) -> str:
 
 
 def task_table(rows: list[Row], main: bool) -> str:
-    """One task's table (``main``: the main columns; else every column and the distribution)."""
+    """One task's table (``main``: the main columns, with each row's rank range; else every column
+    and the distribution)."""
     marks = row_marks(rows)
     headers = table_headers(rows, main)
+    ranks = rank_ranges(rows) if main else [None] * len(rows)
     kind = "main" if main else "full"
-    out = [f"<div class='scroll'><table class='board {kind}'><thead><tr><th>Model</th><th>Seeds</th>"
+    out = [f"<div class='scroll'><table class='board {kind}'><thead><tr><th>Model</th>"
+           + (f"<th title='{escape(RANK_NOTE)}'>Rank</th>" if main else "") + "<th>Seeds</th>"
            + "".join(f"<th>{escape(h)}</th>" for h in headers) + "</tr></thead><tbody>"]
-    for row, row_cells, syms, tips in zip(rows, board_cells(rows, main), marks.symbols, marks.tips):
+    for row, row_cells, syms, tips, rank in zip(rows, board_cells(rows, main), marks.symbols, marks.tips, ranks):
         mark = (f" <span class='mark' title='{escape('; '.join(tips))}'>{escape(' '.join(syms))}</span>"
                 if syms else "")
         cells = [f"<td class='name' data-v='{escape(row.label)}' title='{escape(row_label(row))}'>"
-                 f"{escape(short_label(row.label, row.reference))}{_tag(row)}{mark}<code>{escape(row.model)}</code></td>",
-                 f"<td data-v='{len(row.records)}'>{len(row.records)}</td>"]
+                 f"{escape(short_label(row.label, row.reference))}{_tag(row)}{mark}<code>{escape(row.model)}</code></td>"]
+        if main:
+            cells.append(f"<td data-v='{rank[0] if rank else 'nan'}'>{escape(rank_text(rank))}</td>")
+        cells.append(f"<td data-v='{len(row.records)}'>{len(row.records)}</td>")
+        n_lead = len(cells)
         cells += [f"<td{BEST_ATTR if best else ''} data-v='{_v(v)}'>{escape(text)}</td>" for v, text, best in row_cells]
         if not main:
-            cells[3:3] = [f"<td data-v='{_v(v)}'>{escape(text)}</td>" for v, text in distribution_cells(row)]
+            cells[n_lead + 1:n_lead + 1] = [f"<td data-v='{_v(v)}'>{escape(text)}</td>" for v, text in distribution_cells(row)]
         out.append(f"<tr{_row_class(row)}>" + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "".join(out)
@@ -125,13 +131,9 @@ def overview_html(boards: list[Board]) -> str:
     head = "".join(f"<th title='{escape(t)}'><a href='#{escape(a)}'>{escape(t.removeprefix('synth-'))}</a>"
                    + ("<span class='tag'>fixed camera</span>" if fixed_camera(i) else "") + "</th>"
                    for t, a, i in zip(ov.tasks, ov.anchors, ov.ids))
-    out = ["<section id='overview'><h2>Overview</h2>",
-           "<p class='note'>Test SUM of every model on each current task (mean over seeds; each task's table has "
-           f"the intervals). Bold: the task's best submission; {BELOW_FLOOR}: does not beat the task's better floor; "
-           "–: not scored there. References first, then the submissions by mean rank over their tasks, the floors "
-           "last.</p>",
-           f"<div class='scroll'><table class='board overview'><thead><tr><th>Model</th>{head}</tr></thead><tbody>"]
-    for r in ov.rows:
+    table = f"<div class='scroll'><table class='board overview'><thead><tr><th>Model</th><th>mean rank</th>{head}</tr></thead><tbody>"
+
+    def line(r) -> str:
         tag = {"reference": "<span class='tag'>reference</span>", "floor": "<span class='tag'>floor</span>",
                "control": "<span class='tag'>control</span>"}.get(r.kind, "")
         cls = {"reference": " class='ref'", "floor": " class='floor'", "control": " class='floor'"}.get(r.kind, "")
@@ -139,11 +141,19 @@ def overview_html(boards: list[Board]) -> str:
         for c in r.cells:
             attr = " class='best'" if c.best else " class='below'" if c.below_floor else ""
             mark = f" {BELOW_FLOOR}" if c.below_floor else ""
-            cells.append(f"<td{attr} data-v='{_v(c.value)}'>{escape(c.text)}{mark}</td>")
-        out.append(f"<tr{cls}><td class='name' data-v='{escape(r.label)}' title='{escape(r.label)}'>"
-                   f"{escape(short_label(r.label, r.kind == 'reference'))}{tag}</td>"
-                   + "".join(cells) + "</tr>")
-    out.append("</tbody></table></div></section>")
+            cells.append(f"<td{attr} data-v='{_v(c.value)}'>{escape(cell_text(c))}{mark}</td>")
+        rank = f"{r.mean_rank:.1f}" if r.block == "ranked" else "–"
+        return (f"<tr{cls}><td class='name' data-v='{escape(r.label)}' title='{escape(r.label)}'>"
+                f"{escape(short_label(r.label, r.kind == 'reference'))}{tag}</td><td data-v='{_v(r.mean_rank)}'>{rank}</td>"
+                + "".join(cells) + "</tr>")
+
+    out = ["<section id='overview'><h2>Overview</h2>", f"<p class='note'>{escape(OVERVIEW_NOTE)}</p>", table]
+    out += [line(r) for b in BLOCKS[:-1] for r in ov.block(b)]
+    out.append("</tbody></table></div>")
+    partial = ov.block("partial")
+    if partial:
+        out += [f"<h3>{escape(PARTIAL_HEADING)}</h3>", table, *(line(r) for r in partial), "</tbody></table></div>"]
+    out.append("</section>")
     return "\n".join(out)
 
 
@@ -162,8 +172,9 @@ def task_section(board: Board, figures: str | Path | None) -> str:
                  f"<code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
     parts.append(task_table(rows, main=True))
     marks = row_marks(rows)
-    if marks.notes:
-        parts.append("<p class='note'>" + "<br>".join(escape(n) for n in marks.notes) + "</p>")
+    notes = marks.notes + ([RANK_NOTE] if any(r is not None for r in rank_ranges(rows)) else [])
+    if notes:
+        parts.append("<p class='note'>" + "<br>".join(escape(n) for n in notes) + "</p>")
     parts.append("<details><summary>All metrics (SUM distribution, MSE-P future, ADE-D, IoU, minFDE-6)</summary>"
                  + task_table(rows, main=False) + "</details>")
     held = board.held_out_rows()
@@ -176,7 +187,7 @@ def task_section(board: Board, figures: str | Path | None) -> str:
                      + "</tbody></table>")
     head, body = strata_table(rows)
     if head:
-        parts.append("<details><summary>SUM by stratum (windows in brackets)</summary><div class='scroll'>"
+        parts.append(f"<details><summary>{escape(STRATA_NOTE)}</summary><div class='scroll'>"
                      "<table class='board strata'><thead><tr><th>Model</th>"
                      + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
         for name, cells in body:
@@ -199,8 +210,8 @@ def task_section(board: Board, figures: str | Path | None) -> str:
 def plan_tables_html(plan, records: list[ResultRecord], anchor: str) -> str:
     """A plan's tables (:func:`oostraj_bench.board.plan_tables.table_blocks`) as a section of
     sortable HTML tables."""
-    out = [f"<section id='{escape(anchor)}'><h2>{escape(plan_heading(plan))}</h2>"
-           "<p class='note'>Mean ± standard deviation over seeds.</p>"]
+    out = [f"<section id='{escape(anchor)}'><h2>{escape(plan_heading(plan))}</h2>",
+           f"<p class='note'>{escape(INTERVAL_NOTE)} Bold: the task's best submission.</p>"]
     for b in table_blocks(plan, records):
         out.append(f"<h3>{escape(b.title)}</h3>")
         if b.note:
@@ -208,10 +219,13 @@ def plan_tables_html(plan, records: list[ResultRecord], anchor: str) -> str:
         for task, rows in b.tasks:
             out.append(f"<p>{escape(task)}:</p><div class='scroll'><table class='board plan'><thead><tr>"
                        + "".join(f"<th>{escape(h)}</th>" for h in TABLE_HEADER) + "</tr></thead><tbody>")
-            for name, cells, ref in rows:
-                label = f"{name} (reference)" if ref else name
-                out.append(f"<tr{' class=ref' if ref else ''}><td class='name' data-v='{escape(name)}'>{escape(label)}</td>"
-                           + "".join(f"<td data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>" for c in cells) + "</tr>")
+            for name, cells, tag in rows:
+                label = f"{name} ({tag})" if tag else name
+                cls = " class='ref'" if tag == "reference" else " class='floor'" if tag == "floor" else ""
+                best = b.best.get(task) == name
+                tds = [f"<td{BEST_ATTR if best and k == 0 else ''} data-v='{escape(c.split(' ')[0])}'>{escape(c)}</td>"
+                       for k, c in enumerate(cells)]
+                out.append(f"<tr{cls}><td class='name' data-v='{escape(name)}'>{escape(label)}</td>" + "".join(tds) + "</tr>")
             out.append("</tbody></table></div>")
     out.append("</section>")
     return "\n".join(out)

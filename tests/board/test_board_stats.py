@@ -14,7 +14,7 @@ from oostraj_bench.evaluation.scores import Score
 from oostraj_bench.evaluation.bootstrap import paired_cluster_bootstrap
 from oostraj_bench.evaluation.task_data import load_task
 from oostraj_bench.board.rows import group_rows
-from oostraj_bench.board.marks import BELOW_FLOOR, TIED, row_marks
+from oostraj_bench.board.marks import BELOW_FLOOR, rank_ranges, row_marks
 from oostraj_bench.board.markdown import render_markdown
 from oostraj_bench.board.site import render_html
 from oostraj_bench.evaluation.protocol import Prediction
@@ -157,25 +157,41 @@ def _marks(records: list[ResultRecord]) -> dict[str, list[str]]:
     return {row.name: syms for row, syms in zip(board.rows, m.symbols)}
 
 
-def test_submissions_that_do_not_beat_the_better_floor_or_the_row_above_are_marked(records) -> None:
+def test_submissions_not_significantly_better_than_the_better_floor_are_marked(records) -> None:
     marks = _marks(records)
     assert marks["Bad"] == [BELOW_FLOOR]           # the interval of Bad - MeanBox, [-1, 1], is not below 0
-    assert marks["Twin"] == [TIED]                 # Twin - Good: [-0.1, 0.1] contains 0
-    assert marks["Good"] == [] and marks["File"] == ["†"]
-    assert marks["Old"] == ["‡"]                   # no per-scene sums: no floor or tie mark; written before the check
+    assert marks["Twin"] == [] and marks["Good"] == [] and marks["File"] == ["†"]
+    assert marks["Old"] == ["‡"]                   # no per-scene sums: no floor mark; written before the check
     assert marks["MeanBox"] == marks["ContextMean"] == marks["Reference"] == []
 
 
-def test_marks_compare_with_the_better_floor_and_the_submission_above(records) -> None:
+def _ranks(records: list[ResultRecord]) -> dict[str, tuple[int, int] | None]:
+    (board,) = group_rows(records)
+    return {row.name: r for row, r in zip(board.rows, rank_ranges(board.rows))}
+
+
+def test_rank_ranges_come_from_every_pair_not_the_row_above(records) -> None:
+    """Issue 26, item 3: the tie mark compared a row only with the one above it. Good and Twin are
+    within the noise of each other (ranks 1-2), both better than File (3), which is better than
+    Bad (4); Old has no per-scene sums and no rank; references and floors are not ranked."""
+    ranks = _ranks(records)
+    assert ranks["Good"] == ranks["Twin"] == (1, 2) and ranks["File"] == (3, 3) and ranks["Bad"] == (4, 4)
+    assert ranks["Old"] is None and ranks["MeanBox"] is None and ranks["Reference"] is None
+    # a row tied with two rows that are told apart: it shares ranks with both, they do not with each other
+    chain = [_record("A", (1.0, 2.0, 3.0)), _record("B", (1.0, 2.5, 4.5)), _record("C", (1.0, 3.0, 6.0))]
+    r = _ranks(chain)
+    assert r["A"][0] == 1 and r["C"][1] == 3 and r["B"][0] <= 2 <= r["B"][1]
+    far = [_record("A", (1.0, 1.0, 1.0)), _record("B", (2.0, 2.0, 2.0)), _record("C", (1.5, 1.5, 1.5))]
+    assert _ranks(far) == {"A": (1, 1), "C": (2, 2), "B": (3, 3)}
+
+
+def test_the_floor_mark_compares_with_the_better_floor(records) -> None:
     """With ContextMean the only floor, Bad (10.2) beats it in every scene; without floors
-    nothing is marked below a floor. Twin compared with a row just above it that is a reference
-    (not a submission) would not be tied."""
+    nothing is marked below a floor."""
     no_meanbox = [r for r in records if r.name != "MeanBox"]
     assert _marks(no_meanbox)["Bad"] == []
     no_floors = [r for r in no_meanbox if r.name != "ContextMean"]
     assert BELOW_FLOOR not in sum(_marks(no_floors).values(), [])
-    close_ref = no_floors + [_record("Ref2", (2.05, 2.95, 4.02), reference=True)]
-    assert _marks(close_ref)["Twin"] == [TIED]     # still compared with Good, not with Ref2 above it
 
 
 def test_rows_of_several_seeds_pair_their_mean_per_scene_sums() -> None:
@@ -202,8 +218,9 @@ def _line(md: str, name: str, which: str = "main") -> str:
 
 def test_the_markdown_and_html_boards_show_the_distribution_floors_and_marks(records) -> None:
     md = render_markdown(records)
-    assert _table(md, "full")[0].startswith("| Model | Seeds | SUM | SUM median | worst-1% share of SUM | MSE-D |")
-    assert _table(md, "main")[0] == "| Model | Seeds | SUM | MSE-D | MSE-P | ADE-P px | FDE-P px |"
+    assert _table(md, "full")[0].startswith("| Model | Seeds | SUM [95% CI] | SUM median | worst-1% share of SUM | MSE-D [95% CI] |")
+    assert _table(md, "main")[0] == "| Model | Rank | Seeds | SUM [95% CI] | MSE-D | MSE-P | ADE-P px | FDE-P px |"
+    assert _line(md, "Good").split("|")[2].strip() == "1–2" and _line(md, "Bad").split("|")[2].strip() == "4"
     good = _line(md, "Good", "full")
     assert "| 2.50 | 20% |" in good
     old = _line(md, "Old", "full")
@@ -211,8 +228,8 @@ def test_the_markdown_and_html_boards_show_the_distribution_floors_and_marks(rec
     meanbox = _line(md, "MeanBox")
     assert "(floor, not a submission)" in meanbox and "**" not in meanbox
     assert "- † per-window protocol not checked: predictions file: the harness runs none of the submitter's code." in md
-    assert f"- {BELOW_FLOOR} does not beat the better floor (MeanBox, SUM 10)" in md
-    assert f"- {TIED} within the noise of the submission above it" in md
+    assert f"- {BELOW_FLOOR} not significantly better than the better floor (MeanBox, SUM 10.0)" in md
+    assert "- Rank: the ranks among the submissions that the noise allows" in md
     bad = _line(md, "Bad")
     assert bad.split("|")[1].rstrip().endswith(BELOW_FLOOR)
     html = render_html(records)
@@ -259,11 +276,12 @@ def test_the_board_still_renders_the_published_records() -> None:
     assert all(BELOW_FLOOR in _line(v2, name, "full").split("|")[1] for name in below)
     assert cells[4] != "n/a" and cells[5] != "n/a"          # SUM median, worst-1% share
     # a record with 6 modes (RigPose) brings the multi-modal columns; single-mode rows have none
-    assert _table(v2, "main")[0].endswith("| minADE-6 px | miss rate |")
-    assert "| minADE-6 px | minFDE-6 px | miss rate |" in v2 and "n/a" not in _line(v2, "RigPose", "full")
+    # ... in the full table: the main one keeps them for a table where most submissions have modes (issue 26, item 5)
+    assert "minADE" not in _table(v2, "main")[0]
+    assert "| minADE-6 px [95% CI] | minFDE-6 px [95% CI] | miss rate [95% CI] |" in v2 and "n/a" not in _line(v2, "RigPose", "full")
     assert oostraj.rstrip().endswith("| n/a | n/a | n/a |")
     # the highway v1 errors (every model near 0.09) read apart in three significant digits
-    hw = [c.split("|")[3].strip().split(" ")[0] for c in _table(sections["synth-highway-ego-v1"], "main")[2:]]
+    hw = [c.split("|")[4].strip().split(" ")[0] for c in _table(sections["synth-highway-ego-v1"], "main")[2:]]
     assert len(set(hw)) > len(hw) // 2 and all(len(v.lstrip("0.")) >= 3 for v in hw if v.startswith("0."))
 
 
@@ -275,20 +293,25 @@ def test_multi_modal_columns_appear_where_a_record_has_several_modes(records) ->
     sc["metrics"].update({"min_ade_k": est, "min_fde_k": {**est, "mean": 77.25}, "miss_rate": {**est, "mean": 0.125}})
     multi = dataclasses.replace(multi, score=Score.from_dict(sc))
     md = render_markdown(records + [multi])
-    assert "| minADE-6 px | minFDE-6 px | miss rate |" in md
+    assert "| minADE-6 px [95% CI] | minFDE-6 px [95% CI] | miss rate [95% CI] |" in md
     row = _line(md, "Modes", "full")
     assert "41.5 [40.0, 43.0]" in row and "77.2" in row and "0.125" in row     # three significant digits
-    assert _line(md, "Modes").endswith("| **41.5** | **0.125** |")        # main: minADE-6 and the miss rate, means
+    assert "minADE" not in _table(md, "main")[0]                          # one submission of six has modes
+    most = [dataclasses.replace(multi, name=f"M{i}") for i in range(6)]
+    md = render_markdown(records + most)
+    assert _line(md, "M0").endswith("| **41.5** | **0.125** |")           # main: minADE-6 and the miss rate, means
     good = _line(md, "Good", "full")
     assert good.rstrip().endswith("| n/a | n/a | n/a |")        # a single-mode row has none
-    assert "<th>minADE-6 px</th><th>minFDE-6 px</th><th>miss rate</th>" in render_html(records + [multi])
+    assert "<th>minADE-6 px [95% CI]</th><th>minFDE-6 px [95% CI]</th><th>miss rate [95% CI]</th>" in render_html(records + [multi])
 
 
 def test_the_overview_ranks_submissions_between_the_references_and_the_floors(records) -> None:
-    """Two tasks: references first, submissions by their mean rank over the tasks they have, the
-    floors last; each task's best submission flagged (ties at the digits shown included), a
-    submission below the task's better floor flagged, a task a model has no record on shown as –."""
-    from oostraj_bench.board.overview import overview
+    """Two tasks: references first; then only the submissions scored on both, by mean rank; the
+    floors; then, unranked, the submissions of one task only (issue 26: a model scored on one
+    task was ranked second on its single rank). Each task's best submission flagged (ties at the
+    digits shown included), one not significantly better than the better floor flagged, a task a
+    model has no record on shown as –, and every submission's share of the floor-to-reference gap."""
+    from oostraj_bench.board.overview import cell_text, gap_closed, overview
 
     other = [dataclasses.replace(r, task="u") for r in records if r.name in ("MeanBox", "Bad", "Good", "Reference")]
     other.append(dataclasses.replace(_record("Late", (1.0, 1.0, 1.0)), task="u"))
@@ -296,12 +319,30 @@ def test_the_overview_ranks_submissions_between_the_references_and_the_floors(re
     ov = overview(boards)
     assert ov.tasks == ("t", "u") and ov.ids == ("t", "u")
     labels = [r.label for r in ov.rows]
-    assert labels[0] == "Reference" and labels[-2:] == ["ContextMean", "MeanBox"]
-    # Late: rank 0 on u, its only task (mean 0); Good: rank 0 on t and 1 on u (mean 0.5)
-    assert labels[1:3] == ["Late", "Good"]
+    assert labels == ["Reference", "Good", "Bad", "MeanBox", "ContextMean", "Twin", "File", "Old", "Late"]
+    assert [r.block for r in ov.rows] == ["reference", "ranked", "ranked", "floor", "floor"] + ["partial"] * 4
+    by = {r.label: r for r in ov.rows}
+    assert by["Good"].mean_rank == 1.0 and by["Bad"].mean_rank == 2.0 and np.isnan(by["Late"].mean_rank)
     cells = {r.label: r.cells for r in ov.rows}
-    assert cells["Good"][0].best and not cells["Good"][1].best and cells["Late"][1].best
+    assert cells["Good"][0].best and cells["Good"][1].best is False and cells["Late"][1].best
     assert cells["Late"][0].text == "–" and not np.isfinite(cells["Late"][0].value)
     assert cells["Bad"][0].below_floor and cells["Bad"][0].text == "10.2" and not cells["Good"][0].below_floor
     assert not any(c.best for c in cells["Reference"] + cells["MeanBox"])      # never ranked
     assert cells["Twin"][0].text == "3.02" and not cells["Twin"][0].best
+    # the gap closed: MeanBox 10 is the better floor, the reference 0.5
+    assert cells["Good"][0].gap == pytest.approx((10 - 3) / 9.5) and cell_text(cells["Good"][0]) == "3.00 (74%)"
+    assert by["Good"].mean_gap == pytest.approx((10 - 3) / 9.5)
+    assert np.isnan(cells["MeanBox"][0].gap) and np.isnan(cells["Reference"][0].gap)
+    assert gap_closed(0.25, 10.0, 0.5) > 1 and np.isnan(gap_closed(1.0, 1.0, 2.0))
+
+
+def test_the_overview_is_keyed_by_the_rows_identity_not_their_name(records) -> None:
+    """Issue 26, item 7: a predictions file scored with ``--name Good`` turned Good's overview cell
+    into its own; now it is a row of its own, both labelled with their model."""
+    from oostraj_bench.board.overview import overview
+
+    impostor = _record("Good", (9.0, 9.0, 9.0), model="predictions:file")
+    ov = overview(group_rows(records + [impostor]))
+    by = {r.label: r for r in ov.rows}
+    assert by["Good [pkg.m:Good]"].cells[0].text == "3.00" and by["Good [predictions:file]"].cells[0].text == "9.00"
+    assert "Good" not in by

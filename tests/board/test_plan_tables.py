@@ -44,33 +44,36 @@ def _rows(block: TableBlock, task: str | None = None) -> dict[str, tuple[list[st
 
 
 def test_the_header_is_the_model_the_metrics_and_the_seeds() -> None:
-    assert TABLE_HEADER == ("Model", "SUM", "MSE-D", "MSE-P", "ADE-P px", "seeds")
+    assert TABLE_HEADER == ("Model", "SUM [95% CI]", "MSE-D", "MSE-P", "ADE-P px", "seeds")
     assert [k for k, _ in TABLE_METRICS] == ["sum", "mse_d", "mse_p", "ade_p"]
 
 
-def test_a_cell_is_the_mean_and_sd_over_seeds() -> None:
+def test_a_cell_is_the_mean_over_seeds_and_sum_keeps_the_boards_interval() -> None:
+    """Issue 26, item 4: one interval convention. Without per-scene sums three seeds give SUM no
+    interval (the spread of three seeds is not one: it used to read "12.0 ± 1.6"); the other
+    metrics are means."""
     recs = [_rec("A", 0, 10.0, 0.1, 3.0, 20.0), _rec("A", 1, 12.0, 0.3, 5.0, 30.0), _rec("A", 2, 14.0, 0.2, 4.0, 40.0)]
     (block,) = table_blocks(_plan(rows=["A"]), recs)
     assert block.title == "Table 1" and block.note == "" and [t for t, _ in block.tasks] == ["t1"]
-    cells, ref = _rows(block)["A"]
-    assert not ref
-    # by hand: SUM 10, 12, 14 -> 12, sd sqrt(8/3) = 1.633; MSE-D 0.1, 0.3, 0.2 -> 0.2, sd 0.0816: three
-    # significant digits of the mean, the spread with the mean's decimals
-    assert cells == ["12.0 ± 1.6", "0.200 ± 0.082", "4.00 ± 0.82", "30.0 ± 8.2", "3"]
+    cells, tag = _rows(block)["A"]
+    assert tag == "" and cells == ["12.0", "0.200", "4.00", "30.0", "3"] and block.best == {"t1": "A"}
+    # one seed: its scene-bootstrap interval, each bound in three significant digits
+    (block,) = table_blocks(_plan(rows=["A"]), [_rec("A", 0, 99.5)])
+    assert _rows(block)["A"][0][0] == "99.5 [98.5, 100]"
 
 
 def test_one_seed_is_shown_without_a_spread_and_a_row_without_records_is_na() -> None:
     (block,) = table_blocks(_plan(rows=["A", "B", "C"]), [_rec("B", 0, 7.25, 0.5, 1.0)])
     rows = _rows(block)
     assert list(rows) == ["A", "B", "C"]  # the table's order, every row shown
-    assert rows["B"] == (["7.25", "0.500", "1.00", "n/a", "1"], False)  # ade_p was not scored: n/a
-    assert rows["A"] == (NA + ["0"], False) and rows["C"] == (NA + ["0"], False)
+    assert rows["B"] == (["7.25 [6.25, 8.25]", "0.500", "1.00", "n/a", "1"], "")  # ade_p was not scored: n/a
+    assert rows["A"] == (NA + ["0"], "") and rows["C"] == (NA + ["0"], "")
 
 
 def test_a_metric_scored_by_some_seeds_only_is_averaged_over_those() -> None:
     recs = [_rec("A", 0, 2.0, ade_p=10.0), _rec("A", 1, 4.0), _rec("A", 2, 6.0, ade_p=20.0)]
     cells, _ = _rows(table_blocks(_plan(rows=["A"]), recs)[0])["A"]
-    assert cells[0] == "4.00 ± 1.63" and cells[3] == "15.0 ± 5.0" and cells[-1] == "3"
+    assert cells[0] == "4.00" and cells[3] == "15.0" and cells[-1] == "3"
 
 
 def test_only_the_records_of_the_entry_count() -> None:
@@ -82,7 +85,7 @@ def test_only_the_records_of_the_entry_count() -> None:
             _rec("B", 0, 4000.0, config={"k": 1})]               # another name
     blocks = table_blocks(plan, recs)
     assert [t for t, _ in blocks[0].tasks] == ["t1"]
-    assert _rows(blocks[0])["A"] == (["15.0 ± 5.0", "n/a", "n/a", "n/a", "2"], False)
+    assert _rows(blocks[0])["A"] == (["15.0", "n/a", "n/a", "n/a", "2"], "")
 
 
 def test_references_are_shown_after_the_rows_when_they_have_records() -> None:
@@ -90,9 +93,9 @@ def test_references_are_shown_after_the_rows_when_they_have_records() -> None:
             _rec("Ref", 1, 34.0, 4.0, reference=True, model="ref.pkg:Oracle"), _rec("Geo", 0, 50.0, model="g:H")]
     (block,) = table_blocks(_plan(rows=["A"], references=["Ref", "Geo", "Missing"]), recs)
     (label, rows), = block.tasks
-    assert [(n, r) for n, _, r in rows] == [("A", False), ("Ref", True), ("Geo", True)]  # "Missing": no records, no row
-    assert rows[1][1] == ["32.0 ± 2.0", "3.00 ± 1.00", "n/a", "n/a", "2"]
-    assert rows[2][1] == ["50.0", "n/a", "n/a", "n/a", "1"]
+    assert [(n, r) for n, _, r in rows] == [("A", ""), ("Ref", "reference"), ("Geo", "for comparison")]  # "Missing": no row
+    assert rows[1][1] == ["32.0", "3.00", "n/a", "n/a", "2"]
+    assert rows[2][1] == ["50.0 [49.0, 51.0]", "n/a", "n/a", "n/a", "1"]
 
 
 def test_records_of_other_data_get_a_block_of_their_own() -> None:
@@ -102,8 +105,9 @@ def test_records_of_other_data_get_a_block_of_their_own() -> None:
     (block,) = table_blocks(_plan(rows=["A", "B"], references=["Ref"]), recs)
     assert [t for t, _ in block.tasks] == [f"t1 (data {h1[:12]})", f"t1 (data {h2[:12]})"]  # sorted by hash
     first, second = _rows(block, f"t1 (data {h1[:12]})"), _rows(block, f"t1 (data {h2[:12]})")
-    assert first["A"][0][0] == "100" and first["A"][0][-1] == "1" and first["Ref"] == (["5.00"] + NA[1:] + ["1"], True)
-    assert second["A"][0][0] == "15.0 ± 5.0" and "Ref" not in second
+    assert first["A"][0][0] == "100 [99.0, 101]" and first["A"][0][-1] == "1"
+    assert first["Ref"] == (["5.00 [4.00, 6.00]"] + NA[1:] + ["1"], "for comparison")
+    assert second["A"][0][0] == "15.0" and "Ref" not in second
     assert first["B"][0] == second["B"][0] == NA + ["0"]
 
 
@@ -115,10 +119,10 @@ def test_every_task_and_table_of_the_plan_gets_a_block() -> None:
     assert [(b.title, b.note) for b in blocks] == [("First", "the note"), ("Second", "")]
     for b in blocks:
         assert [t for t, _ in b.tasks] == ["task-b", "task-a", "task-c"]  # the plan's order; no records: still shown
-    assert _rows(blocks[0], "task-b")["A"][0][0] == "1.50" and _rows(blocks[0], "task-a")["A"][0] == NA + ["0"]
+    assert _rows(blocks[0], "task-b")["A"][0][0] == "1.50 [0.500, 2.50]" and _rows(blocks[0], "task-a")["A"][0] == NA + ["0"]
     second = _rows(blocks[1], "task-b")
-    assert list(second) == ["C", "B"] and second["C"][0][0] == "3.50" and second["B"][0] == NA + ["0"]
-    assert _rows(blocks[1], "task-a")["B"][0][0] == "2.50"
+    assert list(second) == ["C", "B"] and second["C"][0][0] == "3.50 [2.50, 4.50]" and second["B"][0] == NA + ["0"]
+    assert _rows(blocks[1], "task-a")["B"][0][0] == "2.50 [1.50, 3.50]"
     assert all(cells == NA + ["0"] for cells, _ in _rows(blocks[1], "task-c").values())
 
 
@@ -134,11 +138,11 @@ def test_render_tables_writes_a_markdown_table_per_task() -> None:
         "### Table 1", "",
         "Mean ± sd over 3 seeds.", "",
         "t1:", "",
-        "| Model | SUM | MSE-D | MSE-P | ADE-P px | seeds |",
+        "| Model | SUM [95% CI] | MSE-D | MSE-P | ADE-P px | seeds |",
         "|---|---|---|---|---|---|",
-        "| A | 12.0 ± 2.0 | 0.600 ± 0.100 | 3.00 ± 1.00 | 8.00 ± 1.00 | 2 |",
+        "| A | **12.0** | 0.600 | 3.00 | 8.00 | 2 |",
         "| B | n/a | n/a | n/a | n/a | 0 |",
-        "| *Ref* (reference) | 20.0 | n/a | n/a | n/a | 1 |",
+        "| *Ref* (for comparison) | 20.0 [19.0, 21.0] | n/a | n/a | n/a | 1 |",
         "",
     ]
 
@@ -149,14 +153,8 @@ def test_rendered_names_are_escaped_for_markdown() -> None:
                        "table": [{"id": "x", "title": "T", "rows": ["A|B <i>"], "references": ["R|ef"]}]})
     recs = [_rec("A|B <i>", 0, 1.0, model="pkg.models:AB"), _rec("R|ef", 0, 2.0)]
     lines = render_tables(plan, recs)
-    assert "| A\\|B &lt;i&gt; | 1.00 | n/a | n/a | n/a | 1 |" in lines
-    assert "| *R\\|ef* (reference) | 2.00 | n/a | n/a | n/a | 1 |" in lines
+    assert "| A\\|B &lt;i&gt; | **1.00 [0, 2.00]** | n/a | n/a | n/a | 1 |" in lines
+    assert "| *R\\|ef* (for comparison) | 2.00 [1.00, 3.00] | n/a | n/a | n/a | 1 |" in lines
     assert not any(ln.startswith("### ") and ln != "### T" for ln in lines)
 
 
-@pytest.mark.parametrize("values,want", [([0.5], "0.500"), ([-3.0, -1.0], "-2.00 ± 1.00"), ([0.99, 1.01], "1.00 ± 0.01"),
-                                         ([0.001, 0.003], "0.00200 ± 0.00100"), ([0.0912, 0.0934], "0.0923 ± 0.0011"),
-                                         ([150.0, 160.0], "155 ± 5")])
-def test_means_keep_three_significant_digits(values, want) -> None:
-    recs = [_rec("A", s, v) for s, v in enumerate(values)]
-    assert _rows(table_blocks(_plan(rows=["A"]), recs)[0])["A"][0][0] == want

@@ -164,3 +164,18 @@ def test_every_qualified_reference_in_a_docstring_resolves() -> None:
         else:
             bad.append(ref)
     assert not bad, f"docstrings name what does not exist: {bad}"
+
+
+def test_the_licence_and_the_citation_agree_with_the_package() -> None:
+    """LICENSE holds the licence pyproject.toml names (and the generated data's); CITATION.cff
+    the package's version and licence, and the paper it benchmarks."""
+    import re
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    licence = (REPO / "LICENSE").read_text()
+    assert licence.startswith(f"{project['license']} License") and "CC BY 4.0" in licence
+    cff = (REPO / "CITATION.cff").read_text()
+    assert re.search(r"^version: (\S+)$", cff, re.M).group(1) == project["version"]
+    assert re.search(r"^license: (\S+)$", cff, re.M).group(1) == project["license"]
+    assert cff.startswith("cff-version: 1.2.0") and "OOSTraj: Out-of-Sight Trajectory Prediction" in cff

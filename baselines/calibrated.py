@@ -30,6 +30,7 @@ from oostraj_bench.geometry.camera import box_feet, look_rotation
 from oostraj_bench.evaluation.protocol import Prediction
 from oostraj_bench.data.samples import Inputs, WindowSet
 from oostraj_bench.infra.errors import ConfigError, ModelError
+from oostraj_bench.infra.opencv_dispatch import opencv_baseline
 
 from oostraj_bench.baselines.geometric import polynomial_smooth
 from oostraj_bench.baselines.image_geometry import (
@@ -81,12 +82,14 @@ def fit_pose(src: np.ndarray, dst: np.ndarray, f: float, height_m: float, image_
     mu = src.mean(axis=0)
     K = _intrinsics(f, image_size)
     try:
-        good, rv, tv = cv2.solvePnP(np.column_stack([src - mu, np.zeros(len(src))]), dst, K, None)
+        with opencv_baseline():
+            good, rv, tv = cv2.solvePnP(np.column_stack([src - mu, np.zeros(len(src))]), dst, K, None)
     except cv2.error:
         return None
     if not good:
         return None
-    R, _ = cv2.Rodrigues(rv)
+    with opencv_baseline():
+        R, _ = cv2.Rodrigues(rv)
     centre = -R.T @ tv[:, 0]
     fwd = R[2]
     p0 = np.array([centre[0] + mu[0], centre[1] + mu[1], np.arctan2(fwd[1], fwd[0]),

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from oostraj_bench.geometry.camera import box_feet
+from oostraj_bench.infra.opencv_dispatch import opencv_baseline
 from oostraj_bench.geometry.homography import apply_homography, estimate_homography
 from oostraj_bench.data.samples import Inputs
 
@@ -58,12 +59,14 @@ def pinhole_camera(world: np.ndarray, pix: np.ndarray, image_size: tuple[int, in
     def solve(f: float):
         K = np.array([[f, 0.0, W / 2.0], [0.0, f, Hh / 2.0], [0.0, 0.0, 1.0]])
         try:
-            good, rv, tv = cv2.solvePnP(obj, pix, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
+            with opencv_baseline():
+                good, rv, tv = cv2.solvePnP(obj, pix, K, None, flags=cv2.SOLVEPNP_ITERATIVE)
         except cv2.error:
             return None
         if not good:
             return None
-        proj, _ = cv2.projectPoints(obj, rv, tv, K, None)
+        with opencv_baseline():
+            proj, _ = cv2.projectPoints(obj, rv, tv, K, None)
         err = float(np.mean(np.linalg.norm(proj[:, 0] - pix, axis=1)))
         return (err, f, K, rv, tv) if np.isfinite(err) else None
 
@@ -90,7 +93,8 @@ def pinhole_camera(world: np.ndarray, pix: np.ndarray, image_size: tuple[int, in
         else:
             lo = a
     _, f, K, rv, tv = best
-    R, _ = cv2.Rodrigues(rv)
+    with opencv_baseline():
+        R, _ = cv2.Rodrigues(rv)
     H = K @ np.column_stack([R[:, 0], R[:, 1], tv[:, 0]])
     H = H @ np.array([[1.0, 0.0, -mu[0]], [0.0, 1.0, -mu[1]], [0.0, 0.0, 1.0]])
     centre = -R.T @ tv[:, 0] + np.array([mu[0], mu[1], 0.0])

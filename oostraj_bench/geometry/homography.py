@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from oostraj_bench.geometry.camera import Camera
+from oostraj_bench.infra.opencv_dispatch import opencv_baseline
 
 
 def ground_homography(camera: Camera) -> np.ndarray:
@@ -62,7 +63,8 @@ def estimate_homography(
     # Centre the world points: GPS coordinates far from the origin make the DLT ill-conditioned.
     mean = src.mean(axis=0)
     method = 0 if ransac_px is None else cv2.RANSAC
-    H, _ = cv2.findHomography(src - mean, dst, method, ransac_px or 3.0)
+    with opencv_baseline():      # the same kernels on every CPU (infra.opencv_dispatch)
+        H, _ = cv2.findHomography(src - mean, dst, method, ransac_px or 3.0)
     if H is None or not np.isfinite(H).all() or abs(H[2, 2]) < 1e-12:
         return None
     T = np.array([[1.0, 0.0, -mean[0]], [0.0, 1.0, -mean[1]], [0.0, 0.0, 1.0]])

@@ -120,3 +120,33 @@ def test_fit_uses_the_training_windows_history(noisy) -> None:
     assert abs(with_hist.focal_px - 500.0) < abs(without.focal_px - 500.0)
     assert with_hist.focal_px == pytest.approx(500.0, rel=0.05)
     assert with_hist.height_m == pytest.approx(5.0, rel=0.05)
+
+
+def test_every_opencv_solve_runs_on_the_baseline_kernels(noisy, monkeypatch: pytest.MonkeyPatch) -> None:
+    """OpenCV's CPU-dispatched kernels moved CalibratedPinhole's records between machines (one
+    test scene by 29% on masked-v3; here the scene that differs moved with
+    ``OPENCV_CPU_DISABLE=AVX,AVX2,FMA3``): every cv2 call of its fit and predict (and of the
+    homography models') runs with the optimised paths off (``cv2.useOptimized()`` False), and
+    the flag is as it was afterwards."""
+    import cv2
+
+    seen: list[tuple[str, bool]] = []
+    for name in ("solvePnP", "projectPoints", "Rodrigues", "findHomography"):
+        real = getattr(cv2, name)
+
+        def spy(*a, _real=real, _name=name, **k):
+            seen.append((_name, cv2.useOptimized()))
+            return _real(*a, **k)
+
+        monkeypatch.setattr(cv2, name, spy)
+    before = cv2.useOptimized()
+    train, test = noisy
+    model = CalibratedPinhole()
+    model.fit(train)
+    model.predict(test.inputs)
+    from oostraj_bench.baselines.geometric import HomographyCV
+
+    HomographyCV().predict(test.inputs)
+    assert {n for n, _ in seen} >= {"solvePnP", "projectPoints", "Rodrigues"}
+    assert not [n for n, optimised in seen if optimised], seen
+    assert cv2.useOptimized() == before

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from oostraj_bench.board.figures import examples_png, horizon_figure
 from oostraj_bench.board.formatting import INTERVAL_NOTE, md_escape
-from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, row_marks
+from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, ranked_row, row_marks
 from oostraj_bench.board.overview import BLOCKS, OVERVIEW_NOTE, PARTIAL_HEADING, cell_text, overview
 from oostraj_bench.board.plan_tables import render_tables
 from oostraj_bench.board.formatting import fmt_sig
@@ -88,7 +88,7 @@ def _md_task_section(board: Board, figures: str | Path | None) -> list[str]:
     lines += [f"Data hash `{board.task_hash[:12]}`, {n_test} test windows.", ""]
     lines += _md_table(rows, main=True) + [""]
     marks = row_marks(rows)
-    notes = marks.notes + ([RANK_NOTE] if any(r is not None for r in rank_ranges(rows)) else [])
+    notes = marks.notes + ([RANK_NOTE] if any(map(ranked_row, rows)) else [])
     if notes:
         lines += [f"- {md_escape(n)}" for n in notes] + [""]
     lines += ["<details><summary>All metrics</summary>", ""] + _md_table(rows, main=False) + ["", "</details>", ""]

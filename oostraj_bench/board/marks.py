@@ -140,6 +140,11 @@ RANK_NOTE = ("Rank: the ranks among the submissions that the noise allows a row:
              "told apart by the test scenes.")
 
 
+def ranked_row(row: Row) -> bool:
+    """Whether :func:`rank_ranges` gives ``row`` a rank: a submission with per-scene sums."""
+    return row.submission and row.scene_sums() is not None
+
+
 def rank_ranges(rows: list[Row]) -> list[tuple[int, int] | None]:
     """Per row of a table, its rank range among the submissions (1 = best), or None for a
     reference, a floor, a control and a submission without per-scene sums.
@@ -150,7 +155,7 @@ def rank_ranges(rows: list[Row]) -> list[tuple[int, int] | None]:
     every pair is compared, so that a tie group shows as rows sharing ranks, whatever lies
     between them in the table's order.
     """
-    ranked = [i for i, r in enumerate(rows) if r.submission and r.scene_sums() is not None]
+    ranked = [i for i, r in enumerate(rows) if ranked_row(r)]
     better = {i: 0 for i in ranked}
     worse = {i: 0 for i in ranked}
     for a_pos, a in enumerate(ranked):

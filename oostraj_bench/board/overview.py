@@ -20,7 +20,7 @@ import numpy as np
 
 from oostraj_bench.board.formatting import fmt_sig
 from oostraj_bench.board.marks import BELOW_FLOOR, row_marks
-from oostraj_bench.board.rows import Board, Row
+from oostraj_bench.board.rows import Board, Row, _label
 
 
 @dataclass(frozen=True)
@@ -116,16 +116,14 @@ def _keys(boards: list[Board]) -> dict[int, list[tuple[str, str, str]]]:
 
 
 def _labels(keys: list[tuple[str, str, str]]) -> dict[tuple[str, str, str], str]:
-    """A label per key: its name; with its model where another model shares the name on the
-    overview; with its config hash where the key carries one."""
+    """A label per key, as the task tables label their rows (:func:`~oostraj_bench.board.rows._label`):
+    its name; with its model where another model shares the name on the overview; with its config
+    hash where the key carries one."""
     models: dict[str, set[str]] = {}
     for name, model, _ in keys:
         models.setdefault(name, set()).add(model)
-    out = {}
-    for name, model, config in keys:
-        marks = ([model] if len(models[name]) > 1 else []) + ([f"config {config}"] if config else [])
-        out[(name, model, config)] = f"{name} [{', '.join(marks)}]" if marks else name
-    return out
+    return {(name, model, config): _label(name, model, config, len(models[name]) > 1, bool(config))
+            for name, model, config in keys}
 
 
 def overview(boards: list[Board]) -> Overview:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from oostraj_bench.board.figures import examples_png, horizon_figure, short_label
 from oostraj_bench.board.markdown import INTRO
-from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, row_marks
+from oostraj_bench.board.marks import BELOW_FLOOR, RANK_NOTE, rank_ranges, rank_text, ranked_row, row_marks
 from oostraj_bench.board.overview import BLOCKS, OVERVIEW_NOTE, PARTIAL_HEADING, cell_text, overview
 from oostraj_bench.board.plan_tables import TABLE_HEADER, table_blocks
 from oostraj_bench.board.formatting import INTERVAL_NOTE, fmt_sig
@@ -172,7 +172,7 @@ def task_section(board: Board, figures: str | Path | None) -> str:
                  f"<code>{escape(board.task_hash[:12])}</code>, {n_test} test windows.</p>")
     parts.append(task_table(rows, main=True))
     marks = row_marks(rows)
-    notes = marks.notes + ([RANK_NOTE] if any(r is not None for r in rank_ranges(rows)) else [])
+    notes = marks.notes + ([RANK_NOTE] if any(map(ranked_row, rows)) else [])
     if notes:
         parts.append("<p class='note'>" + "<br>".join(escape(n) for n in notes) + "</p>")
     parts.append("<details><summary>All metrics (SUM distribution, MSE-P future, ADE-D, IoU, minFDE-6)</summary>"

@@ -79,6 +79,8 @@ class PointGroup:
     world: np.ndarray
     var: np.ndarray
     frames: np.ndarray
+    #: (B, A, n) bool, where a point is present but cast nowhere (None: not counted).
+    lost: np.ndarray | None = None
 
 
 def rotate(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -123,6 +125,115 @@ def gls_pose(groups: list[PointGroup], start: np.ndarray, cov: LagCovariance, it
                 a_, b_ = _normal_equations(part, yaw[sl], cov)
                 A[sl] += a_
                 b[sl] += b_
+        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
+        good = np.isfinite(pose).all(1) & (np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12)
+        if not good.any():
+            break
+        sol = np.linalg.solve(A[good], b[good][..., None])[..., 0]
+        pose[good] = np.column_stack([sol[:, :2], yaw[good] + sol[:, 2]])
+    return pose
+
+
+def shared_lag_covariance(err: np.ndarray, ok: np.ndarray, clip_sigmas: float = 4.0) -> np.ndarray:
+    """(T,) per-axis covariance (m^2) at frame lags 0..T-1 of the GPS errors of two *different*
+    agents of one window: the part of the error the receivers share (a scene's error field),
+    from errors ``err`` (B, A, T, 2) m valid where ``ok`` (B, A, T). Outliers (beyond
+    ``clip_sigmas`` robust standard deviations) are left out, both axes pooled."""
+    e = np.asarray(err, np.float64)
+    T = e.shape[2]
+    good = ok & np.isfinite(e).all(-1)
+    sigma = 1.4826 * np.median(np.abs(e[good])) if good.any() else 1.0
+    good &= (np.abs(np.nan_to_num(e)) < clip_sigmas * sigma).all(-1)
+    ez = np.where(good[..., None], e, 0.0)
+    total, count = ez.sum(1), good.sum(1).astype(np.float64)                   # over agents: (B, T, 2), (B, T)
+    out = np.empty(T)
+    for lag in range(T):   # T products of (B, A, T - lag) arrays: vectorised over windows and agents
+        same = (ez[:, :, :T - lag] * ez[:, :, lag:]).sum()
+        n_same = (good[:, :, :T - lag] & good[:, :, lag:]).sum()
+        pairs = (total[:, :T - lag] * total[:, lag:]).sum()
+        n_pairs = (count[:, :T - lag] * count[:, lag:]).sum()
+        out[lag] = (pairs - same) / max(2.0 * (n_pairs - n_same), 1.0)
+    return out
+
+
+def _shared_normal_equations(groups: list[PointGroup], yaw: np.ndarray, own: LagCovariance,
+                             shared: LagCovariance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_normal_equations` with every agent's GPS error the sum of its own (``own``, by
+    lag) and one error shared by every agent of the window (``shared``, by lag on the groups'
+    common time axis). The joint covariance ``S = blockdiag(S_a) + U C U'`` (``S_a``: an agent's
+    own covariance and its points' variances; ``U``: each point's time on the union grid; ``C``:
+    the shared covariance on it) is inverted by the Woodbury identity, so an agent's block and the
+    grid are solved, never the whole (sum of points)^2 system. Also (B,) ``r' S^-1 r``, the
+    residuals' Mahalanobis square about headings ``yaw`` before the pose is fitted."""
+    grid = np.unique(np.concatenate([g.frames for g in groups]))
+    C = shared.at(grid[:, None] - grid[None, :])                                   # (G, G)
+    B, G = len(yaw), len(grid)
+    zsz = np.zeros((B, 5, 5))
+    Y = np.zeros((B, G, 5))          # U' S^-1 Z
+    Q = np.zeros((B, G, G))          # U' S^-1 U
+    for g in groups:
+        turned = rotate(yaw, g.local)
+        grad = np.stack([-turned[..., 1], turned[..., 0]], axis=-1)
+        Z = np.concatenate([np.ones(g.local.shape[:-1] + (1,)), grad, g.world - turned], axis=-1)   # (B, A, n, 5)
+        n = len(g.frames)
+        S = own.at(g.frames[:, None] - g.frames[None, :])[None, None] + g.var[..., None] * np.eye(n)
+        Sinv = np.linalg.inv(S)                                                     # (B, A, n, n)
+        W = Sinv @ Z
+        zsz += np.einsum("bani,banj->bij", Z, W, optimize=True)
+        at = np.searchsorted(grid, g.frames)
+        Y[:, at] += W.sum(1)
+        Q[:, at[:, None], at[None, :]] += Sinv.sum(1)
+    # Z' S^-1 Z - Y' (C^-1 + Q)^-1 Y, with (C^-1 + Q)^-1 = C (I + Q C)^-1 (C need not be invertible)
+    X = np.linalg.solve(np.eye(G)[None] + Q @ C[None], Y)
+    Gm = zsz - np.einsum("bgi,gh,bhj->bij", Y, C, X, optimize=True)
+    A = np.zeros((B, 3, 3))
+    A[:, 0, 0] = A[:, 1, 1] = Gm[:, 0, 0]
+    A[:, 0, 2] = A[:, 2, 0] = Gm[:, 0, 1]
+    A[:, 1, 2] = A[:, 2, 1] = Gm[:, 0, 2]
+    A[:, 2, 2] = Gm[:, 1, 1] + Gm[:, 2, 2]
+    b = np.stack([Gm[:, 0, 3], Gm[:, 0, 4], Gm[:, 1, 3] + Gm[:, 2, 4]], axis=-1)
+    return A, b, Gm[:, 3, 3] + Gm[:, 4, 4]
+
+
+def shared_chi2(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, shared: LagCovariance,
+                chunk: int = 256) -> np.ndarray:
+    """(B,) how badly the points fit the poses ``pose`` (B, 3) at their best: the Mahalanobis
+    square (chi-square, about twice the number of points where the model holds) of the
+    residuals under :func:`gls_pose_shared`'s covariance, the pose's own three unknowns fitted
+    out (linearised about its heading). NaN where the pose is."""
+    pose = np.asarray(pose, np.float64)
+    out = np.full(len(pose), np.nan)
+    yaw = np.nan_to_num(pose[:, 2])
+    for lo in range(0, len(pose), chunk):
+        sl = slice(lo, lo + chunk)
+        A, b, c = _shared_normal_equations([PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups],
+                                           yaw[sl], own, shared)
+        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
+        good = np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12
+        fit = np.zeros(len(A))
+        fit[good] = np.einsum("bi,bi->b", b[good], np.linalg.solve(A[good], b[good][..., None])[..., 0])
+        out[sl] = np.where(good, c - fit, np.nan)
+    return np.where(np.isfinite(pose).all(1), out, np.nan)
+
+
+def gls_pose_shared(groups: list[PointGroup], start: np.ndarray, own: LagCovariance, shared: LagCovariance,
+                    iterations: int = 3, chunk: int = 256) -> np.ndarray:
+    """:func:`gls_pose` where the agents' GPS errors share a part (a scene's error field): (B, 3)
+    ``(x, y, yaw)`` by ``iterations`` Gauss-Newton steps from ``start`` (B, 3), each agent's error
+    covariance ``own`` by lag plus ``shared``, common to every agent of a window, by lag on the
+    groups' frames (one time axis: a calibration history's frames before the window's are
+    negative). The shared part cannot move the pose as a whole (it is the position's own
+    ambiguity), but its drift over the window, the same in every agent, no longer reads as their
+    motion. A singular window keeps its start, as in :func:`gls_pose`."""
+    pose = np.array(start, np.float64, copy=True)
+    B = len(pose)
+    for _ in range(iterations):
+        A, b = np.zeros((B, 3, 3)), np.zeros((B, 3))
+        yaw = np.nan_to_num(pose[:, 2])
+        for lo in range(0, B, chunk):
+            sl = slice(lo, lo + chunk)
+            part = [PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups]
+            A[sl], b[sl], _ = _shared_normal_equations(part, yaw[sl], own, shared)
         scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
         good = np.isfinite(pose).all(1) & (np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12)
         if not good.any():

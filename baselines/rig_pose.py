@@ -59,13 +59,14 @@ from oostraj_bench.baselines.constant import fallback_boxes
 from oostraj_bench.baselines.ego_geometry import type_boxes
 from oostraj_bench.baselines.ego_pinhole import check_ego_inputs
 from oostraj_bench.baselines.kalman import fix_interval
-from oostraj_bench.baselines.pose_gls import MISSING_VAR, LagCovariance, PointGroup, gls_pose, lag_covariance, rotate
+from oostraj_bench.baselines.pose_gls import (MISSING_VAR, LagCovariance, PointGroup, gls_pose, gls_pose_shared, lag_covariance,
+                                             rotate, shared_chi2, shared_lag_covariance)
 from oostraj_bench.baselines.rig_geometry import bias_aware_align, decompose_cameras, ground_feet, projections
 from oostraj_bench.baselines.rig_pose_ego import fit_moving, moving_boxes, moving_from_state, moving_state
 
 
 #: How :class:`RigPose` fits a window's pose (see its ``pose_solver``).
-POSE_SOLVERS = ("gls", "align")
+POSE_SOLVERS = ("gls", "align", "gls-shared")
 
 
 def _modes(sums: dict[str, float], k: int) -> list[tuple[Motion, float]]:
@@ -110,7 +111,11 @@ class RigPose:
             with the GPS error's covariance over time, learned from the training split
             (:mod:`baselines.pose_gls`: the bias drifts over a window, most of all over a 30 s
             calibration history, and its drift is not the agent's motion); ``align``: the
-            alignment alone.
+            alignment alone; ``gls-shared``: ``gls`` with the part of the GPS error that every
+            agent of a scene shares (an error field: its covariance by lag learned between
+            different agents of a training window, through its true camera) in one joint
+            system (:func:`baselines.pose_gls.gls_pose_shared`): its drift over a window, the
+            same in every agent, is then not read as their motion, which is what sets the heading.
         gls_iterations: Gauss-Newton steps of the ``gls`` refinement.
         calib_stride: frames between a calibration history's samples (the task's
             ``windows.calib_stride``; 5, the default of every task here), for their lags.
@@ -145,6 +150,8 @@ class RigPose:
         self.pose_solver, self.gls_iterations, self.calib_stride = pose_solver, gls_iterations, calib_stride
         #: The GPS error's covariance by frame lag (learned; None: no ``gls`` refinement).
         self.gps_cov: LagCovariance | None = None
+        #: ``gls-shared``: (each agent's own part, the part every agent of a window shares), by lag.
+        self.gps_shared: tuple[LagCovariance, LagCovariance] | None = None
         #: Per agent type, the per-axis variance (m^2) of a foot point cast onto the ground.
         self.foot_var: dict[str, float] = {}
         self.mode_table: dict[str, list[tuple[Motion, float]]] = {}
@@ -211,7 +218,9 @@ class RigPose:
         self.motion = motions(choice)
         self.mode_table = {kind: _modes(c.sums, self.modes) for kind, c in choice.items()}
         self.reach, self.foot_var = self._learn_reach(train, cams)
-        self.gps_cov = LagCovariance.fit(lag_covariance(train.inputs.target_sensor - train.truth.world_obs), every)
+        table = lag_covariance(train.inputs.target_sensor - train.truth.world_obs)
+        self.gps_cov = LagCovariance.fit(table, every)
+        self.gps_shared = self._learn_shared(train, cams, table, every) if self.pose_solver == "gls-shared" else None
         self.white_scale, self.white_scale_sums = self._learn_white_scale(train)
 
     def _fit_moving(self, train: WindowSet) -> None:
@@ -266,6 +275,27 @@ class RigPose:
         keep &= (np.abs(a) < 3 * math.sqrt(total)).all(-1) & (np.abs(b) < 3 * math.sqrt(total)).all(-1)  # outliers aside
         bias = float(np.clip(np.mean((a * b)[keep]), 0.0, total)) if keep.any() else 0.0       # covariance one fix apart
         return max(total - bias, 1e-4), bias
+
+    def _learn_shared(self, train: WindowSet, cams: dict[str, np.ndarray], total: np.ndarray,
+                      every: int) -> tuple[LagCovariance, LagCovariance]:
+        """(own, shared) covariances by frame lag of the GPS error: the shared part between two
+        different context agents of a training window (their boxes cast onto the ground through
+        the window's true camera, moved by their type's reach: the agents' positions, to the
+        foot point's few decimetres), the own part what remains of the targets' total ``total``
+        (T,) m^2 (:func:`baselines.pose_gls.lag_covariance`), at least a tenth of it."""
+        inputs = train.inputs
+        box = inputs.context_box.astype(np.float64)
+        mask = np.asarray(inputs.context_mask, bool)
+        kinds, idx = np.unique(np.where(mask, inputs.context_type, "pedestrian").astype(str), return_inverse=True)
+        reach = np.array([self.reach.get(t, 0.0) for t in kinds])[idx.reshape(mask.shape)]
+        K = intrinsics_matrix(cams["fx"], cams["fy"], cams["cx"], cams["cy"])
+        local = self._cast(box, np.broadcast_to(reach[..., None], box.shape[:-1]), K,
+                           (cams["z"], cams["pitch"], cams["roll"]))
+        world = rotate(cams["yaw"], local) + np.stack([cams["x"], cams["y"]], -1)[:, None, None]
+        ok = mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0) & np.isfinite(world).all(-1)
+        shared = np.maximum(shared_lag_covariance(inputs.context_sensor.astype(np.float64) - world, ok), 0.0)
+        shared = np.minimum(shared, 0.9 * total)
+        return LagCovariance.fit(total - shared, every), LagCovariance.fit(shared, every)
 
     def _learn_reach(self, train: WindowSet, cams: dict[str, np.ndarray]) -> tuple[dict[str, float], dict[str, float]]:
         """Per agent type, how far beyond the box's foot point (cast onto the ground through the
@@ -343,6 +373,26 @@ class RigPose:
             return self.K
         return np.asarray(inputs.camera_K, np.float64)
 
+    def window_cameras(self, inputs: Inputs) -> tuple[np.ndarray, tuple]:
+        """Each window's camera on a static task: its pose (B, 3) ``(x, y, yaw)`` (:meth:`fit_poses`)
+        and rig (:meth:`window_rig`); a subclass may choose among rigs by how the pose fits."""
+        rig = self.window_rig(inputs)
+        return self.fit_poses(inputs, rig), rig
+
+    def pose_misfit(self, inputs: Inputs, pose: np.ndarray, rig: tuple) -> np.ndarray:
+        """(B,) how badly each window's context fits the camera of pose ``pose`` (B, 3) on rig
+        ``rig``: the chi-square of the GPS residuals (:func:`baselines.pose_gls.shared_chi2`,
+        each agent's own error and the shared one; with no shared covariance learned, all of it
+        each agent's own) plus 2 for every context point that this rig casts nowhere (beyond
+        ``max_range_m`` or above the horizon) and another rig might, so that rigs are compared
+        on the same points."""
+        groups = self._gls_groups(inputs, rig)
+        own, shared = self.gps_shared if self.gps_shared is not None else (
+            self.gps_cov, LagCovariance((0.0,), -700.0, 0.0))
+        chi2 = shared_chi2(groups, pose, own, shared)
+        lost = sum(g.lost.reshape(len(pose), -1).sum(1) for g in groups if g.lost is not None)
+        return chi2 + 2.0 * lost
+
     def fit_poses(self, inputs: Inputs, rig: tuple | None = None) -> np.ndarray:
         """(B, 3) ``(x, y, yaw)`` of each window's camera, m, m, rad (NaN where the context gives no
         fit), on the rig ``rig`` (default :meth:`window_rig`)."""
@@ -365,6 +415,8 @@ class RigPose:
             pose = np.where(np.isfinite(nxt).all(1, keepdims=True), nxt, pose)
         if self.pose_solver == "gls" and self.gps_cov is not None:
             pose = gls_pose(self._gls_groups(inputs, rig), pose, self.gps_cov, self.gls_iterations)
+        elif self.pose_solver == "gls-shared" and self.gps_shared is not None:
+            pose = gls_pose_shared(self._gls_groups(inputs, rig), pose, *self.gps_shared, self.gls_iterations)
         return pose
 
     def _cast(self, box: np.ndarray, reach: np.ndarray, K: np.ndarray, rig: tuple) -> np.ndarray:
@@ -377,8 +429,8 @@ class RigPose:
 
     def _gls_groups(self, inputs: Inputs, rig: tuple) -> list[PointGroup]:
         """The ``gls`` refinement's points: the context agents on every ``frame_step``-th frame and
-        the calibration history's agents on their samples, the GPS as measured (the learned
-        covariance is the raw GPS error's)."""
+        the calibration history's agents on their samples (frames before the window's: negative),
+        the GPS as measured (the learned covariance is the raw GPS error's)."""
         k = self.frame_step
         mask = np.asarray(inputs.context_mask, bool)
         types = np.where(mask, inputs.context_type, "pedestrian")
@@ -392,16 +444,18 @@ class RigPose:
         local = self._cast(box, np.broadcast_to(reach, box.shape[:-1]), K, rig)
         ok = (mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0) & np.isfinite(local).all(-1)
               & np.isfinite(world).all(-1))
+        seen = mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0) & np.isfinite(world).all(-1)
         groups = [PointGroup(np.nan_to_num(local), np.nan_to_num(world), np.where(ok, var, MISSING_VAR),
-                             np.arange(0, inputs.context_sensor.shape[2], k))]
+                             np.arange(0, inputs.context_sensor.shape[2], k), seen & ~ok)]
         if inputs.calib_sensor is not None:
             cbox = inputs.calib_box.astype(np.float64)
             cworld = inputs.calib_sensor.astype(np.float64)
             clocal = self._cast(cbox, np.full(cbox.shape[:-1], self.reach.get("pedestrian", 0.0)), K, rig)
             cok = np.asarray(inputs.calib_mask, bool) & np.isfinite(clocal).all(-1) & np.isfinite(cworld).all(-1)
             cvar = self.foot_var.get("pedestrian", 0.25)
+            cseen = np.asarray(inputs.calib_mask, bool) & np.isfinite(cworld).all(-1)
             groups.append(PointGroup(np.nan_to_num(clocal), np.nan_to_num(cworld), np.where(cok, cvar, MISSING_VAR),
-                                     np.arange(cbox.shape[2]) * self.calib_stride))
+                                     (np.arange(cbox.shape[2]) - cbox.shape[2]) * self.calib_stride, cseen & ~cok))
         return groups
 
     # --- checkpoints: what fit learned, as JSON -------------------------------------------------
@@ -416,6 +470,7 @@ class RigPose:
                  "white_scale_sums": self.white_scale_sums, "fixed_pose": self.fixed_pose,
                  "moving": None if self.moving is None else moving_state(self.moving),
                  "gps_cov": None if self.gps_cov is None else dataclasses.asdict(self.gps_cov),
+                 "gps_shared": None if self.gps_shared is None else [dataclasses.asdict(c) for c in self.gps_shared],
                  "foot_var": self.foot_var,
                  "fallback_box": {k: v.tolist() for k, v in self.fallback_box.items()},
                  "motion": {k: m.as_dict() for k, m in self.motion.items()},
@@ -443,6 +498,11 @@ class RigPose:
             cov = st.get("gps_cov")      # likewise: such a checkpoint predicts without the gls step
             self.gps_cov = None if cov is None else LagCovariance(tuple(float(v) for v in cov["table"]),
                                                                   float(cov["log_scale"]), float(cov["slope"]))
+            shared = st.get("gps_shared")   # absent from checkpoints written before it existed
+            self.gps_shared = None if shared is None else tuple(
+                LagCovariance(tuple(float(v) for v in c["table"]), float(c["log_scale"]), float(c["slope"])) for c in shared)
+            if self.pose_solver == "gls-shared" and self.gps_shared is None:
+                raise ValueError("pose_solver 'gls-shared' in the config, but no shared GPS covariance in the checkpoint")
             self.foot_var = {str(k): float(v) for k, v in st.get("foot_var", {}).items()}
             # absent from checkpoints written before it existed: such a one refuses a window without a pose
             self.fallback_box = {str(k): np.array(v, np.float64).reshape(4)
@@ -459,11 +519,11 @@ class RigPose:
             raise ModelError("RigPose: predict() before fit()")
         if self.moving is not None:
             return self._predict_moving(inputs)
-        rig = self.window_rig(inputs)
         if self.fixed_pose is not None:   # one camera for the task: its training pose
+            rig = self.window_rig(inputs)
             pose = np.tile(np.asarray(self.fixed_pose, np.float64), (len(inputs.target_sensor), 1))
         else:
-            pose = self.fit_poses(inputs, rig)
+            pose, rig = self.window_cameras(inputs)
         missing = ~np.isfinite(pose).all(1)
         pose[missing] = 0.0   # no context fit: any camera here; its boxes are replaced below
         pred = self._predict_static(inputs, pose, rig)

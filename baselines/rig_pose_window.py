@@ -35,16 +35,28 @@ class WindowRigPose(RigPose):
 
     Args:
         rig_step: every how many frames a context box joins the rig fit (1: every frame).
+        rig_check: the boxes' fit has more than one minimum where few boxes tell, and a wrong one
+            (a mount of 0.7 m for 6.2 m) turns the pose by tens of degrees: with this on, each
+            window's rig is chosen among the fit from the first-order start, the fit from the
+            prior's mean and the prior's mean itself by how well the pose it gives fits the
+            agents' GPS (:meth:`~baselines.rig_pose.RigPose.pose_misfit`), the first unless
+            another fits better by more than ``rig_margin`` (chi-square).
+        rig_margin: see ``rig_check``.
         seed: accepted and unused (the model is deterministic, as RigPose); named so that the
             harness does not pass it on to RigPose's keywords.
         **kwargs: RigPose's config.
     """
 
-    def __init__(self, rig_step: int = 2, seed: int = 0, **kwargs) -> None:
+    def __init__(self, rig_step: int = 2, seed: int = 0, rig_check: bool = False, rig_margin: float = 6.0,
+                 **kwargs) -> None:
         super().__init__(**kwargs)
         if isinstance(rig_step, bool) or not isinstance(rig_step, int) or rig_step < 1:
             raise ConfigError(f"rig_step: expected an integer >= 1, got {rig_step!r}")
-        self.rig_step = rig_step
+        if not isinstance(rig_check, bool):
+            raise ConfigError(f"rig_check: expected true or false, got {rig_check!r}")
+        if isinstance(rig_margin, bool) or not isinstance(rig_margin, (int, float)) or not rig_margin >= 0:
+            raise ConfigError(f"rig_margin: expected a number >= 0, got {rig_margin!r}")
+        self.rig_step, self.rig_check, self.rig_margin = rig_step, rig_check, float(rig_margin)
         #: Per rig type, its head height and footprint extent along the ray (m) as the boxes show
         #: them, and a box's log-height spread about them.
         self.head_m: dict[str, tuple[float, float, float]] = {}
@@ -76,18 +88,47 @@ class WindowRigPose(RigPose):
                                               RIG_TYPES)
         super().fit(train, val)
 
-    def window_rig(self, inputs: Inputs) -> tuple:
-        """Each window's rig, (B,) each: fitted to its boxes on a static camera, RigPose's learned
-        one on a moving camera, on a fixed one, or without the intrinsics."""
-        if self.moving is not None or self.fixed_pose is not None or self.prior is None or inputs.camera_K is None:
+    def _fits_rigs(self, inputs: Inputs) -> bool:
+        return not (self.moving is not None or self.fixed_pose is not None or self.prior is None
+                    or inputs.camera_K is None)
+
+    def window_rig(self, inputs: Inputs, start: np.ndarray | None = None) -> tuple:
+        """Each window's rig, (B,) each: fitted to its boxes on a static camera (from ``start``
+        (B, 3), default the first-order rig), RigPose's learned one on a moving camera, on a fixed
+        one, or without the intrinsics."""
+        if not self._fits_rigs(inputs):
             return super().window_rig(inputs)
         box, w, types = self._rig_boxes(inputs)
         head, extent, sigma = np.zeros(types.shape), np.zeros(types.shape), np.ones(types.shape)
         for kind, (h, e, sg) in self.head_m.items():
             head[types == kind], extent[types == kind], sigma[types == kind] = h, e, sg
         w = np.where(head > 0, w, 0.0)
-        rig, _ = window_rigs(box, w, np.asarray(inputs.camera_K, np.float64), head, self.prior, extent, sigma)
+        rig, _ = window_rigs(box, w, np.asarray(inputs.camera_K, np.float64), head, self.prior, extent, sigma,
+                             start=start)
         return rig[:, 0], rig[:, 1], rig[:, 2]
+
+    def window_cameras(self, inputs: Inputs) -> tuple[np.ndarray, tuple]:
+        """Each window's pose and rig; with ``rig_check``, the rig among three candidates whose
+        pose fits the GPS best (see the class's ``rig_check``)."""
+        if not (self.rig_check and self._fits_rigs(inputs)):
+            return super().window_cameras(inputs)
+        B = len(inputs.target_sensor)
+        mean = np.broadcast_to(np.asarray(self.prior.mean, np.float64), (B, 3))
+        rig = tuple(np.array(v, np.float64) for v in self.window_rig(inputs))
+        pose = self.fit_poses(inputs, rig)
+        best = self.pose_misfit(inputs, pose, rig)
+        best = np.where(np.isfinite(best), best, np.inf)
+        for other in (tuple(np.array(v, np.float64) for v in self.window_rig(inputs, start=mean.copy())),
+                      tuple(np.array(v) for v in mean.T)):
+            p = self.fit_poses(inputs, other)
+            score = self.pose_misfit(inputs, p, other)
+            take = np.isfinite(score) & (score < best - self.rig_margin)
+            if take.any():
+                pose[take] = p[take]
+                for mine, theirs in zip(rig, other):
+                    mine[take] = theirs[take]
+                best = np.where(take, score, best)
+        return pose, rig
 
     def save(self, directory: str | Path) -> None:
         super().save(directory)

@@ -108,18 +108,21 @@ def linear_rigs(box: np.ndarray, w: np.ndarray, K: np.ndarray, head_m: np.ndarra
 
 def window_rigs(box: np.ndarray, w: np.ndarray, K: np.ndarray, head_m: np.ndarray, prior: RigPrior,
                 extent_m: np.ndarray | float = 0.0, sigma: np.ndarray | float | None = None, iterations: int = 6,
-                huber: float = 2.5) -> tuple[np.ndarray, np.ndarray]:
+                huber: float = 2.5, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each window's rig (B, 3) ``(height_m, pitch, roll)`` m, rad, rad and its standard deviation
     (B, 3): the exact model (:func:`box_heights` with each box's type's ``extent_m``, against its
     ``head_m`` (B, P), in
     log height, Huber-weighted) fitted by Gauss-Newton from the first-order rig
     (:func:`linear_rigs`, the prior's mean where it has none), with the prior's mean and standard
     deviation as three more residuals; ``sigma`` (B, P): each box's log-height spread (default the
-    prior's). A window without a box of a rig type gets the prior."""
+    prior's). A window without a box of a rig type gets the prior. ``start`` (B, 3): where the
+    Gauss-Newton steps begin instead (the fit's objective has more than one minimum where few
+    boxes tell: :class:`baselines.rig_pose_window.WindowRigPose` tries more than one start)."""
     B = len(box)
     mean, sd = np.asarray(prior.mean, np.float64), np.asarray(prior.sd, np.float64)
     lo, hi = mean - 4.0 * sd, mean + 4.0 * sd
-    start, _ = linear_rigs(box, w, K, head_m)
+    if start is None:
+        start, _ = linear_rigs(box, w, K, head_m)
     theta = np.where(np.isfinite(start) & (start > lo) & (start < hi), start, mean)        # (B, 3)
     log_head = np.log(np.where(head_m > 0, head_m, 1.0))
     sigma = prior.sigma_log_h if sigma is None else np.where(w > 0, sigma, 1.0)

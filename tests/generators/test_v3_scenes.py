@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -314,3 +315,50 @@ def test_window_rig_pose_reads_each_scenes_rig_off_its_boxes_and_keeps_it_in_its
     (tmp_path / "window_rig.json").write_text("{}")
     with pytest.raises(ModelError, match="window_rig.json: not a WindowRigPose checkpoint"):
         WindowRigPose(modes=1).load(tmp_path)
+
+
+def test_window_rig_pose_with_the_shared_gps_error_and_the_rig_checked(v3_tiny: Path, tmp_path: Path) -> None:
+    """WindowRigPose with ``pose_solver = "gls-shared"`` and ``rig_check``: the shared part of the
+    GPS error is learned between the training agents (most of it on a v3 task, 2.5 m of 3.1 m),
+    the GPS misfit of the true camera is below that of a rig far off, the checked rig is never a
+    worse fit than the boxes' own, the same alone as in the batch, and a checkpoint gives the same
+    boxes; a checkpoint without the shared covariance is refused by such a config (planted: a
+    misfit that does not read the points, or the check taking the worse rig, fail it; the
+    covariance between agents is tested in tests/baselines/test_pose_gls_shared.py)."""
+    from oostraj_bench.baselines.rig_geometry import decompose_cameras
+    from oostraj_bench.baselines.rig_pose_window import WindowRigPose
+    from oostraj_bench.data.samples import take_windows
+    from oostraj_bench.evaluation.task_data import load_task
+    from oostraj_bench.infra.errors import ModelError
+
+    task = load_task("tiny-v3-test", data=v3_tiny, progress=False)
+    model = WindowRigPose(modes=1, pose_solver="gls-shared", rig_check=True)
+    model.fit(task.train, task.val)
+    own, shared = model.gps_shared
+    assert 1.0 < shared.table[0] and own.table[0] < shared.table[0], (own.table[0], shared.table[0])   # 2 scenes: rough
+    inp = task.test.inputs
+    cams = decompose_cameras(np.asarray(task.test.truth.camera_P[:, 0], np.float64))
+    true_rig = (cams["z"], cams["pitch"], cams["roll"])
+    true_pose = np.column_stack([cams["x"], cams["y"], cams["yaw"]])
+    wrong_rig = (0.4 * cams["z"], cams["pitch"] + 0.1, cams["roll"])
+    right = model.pose_misfit(inp, true_pose, true_rig)
+    wrong = model.pose_misfit(inp, model.fit_poses(inp, wrong_rig), wrong_rig)
+    assert np.mean(right < wrong) > 0.8, (right, wrong)
+    pose, rig = model.window_cameras(inp)
+    box_rig = model.window_rig(inp)
+    own_fit = model.pose_misfit(inp, model.fit_poses(inp, box_rig), box_rig)
+    assert (model.pose_misfit(inp, pose, rig) <= own_fit + 1e-6).all()
+    pred = model.predict(inp)
+    one = take_windows(inp, np.array([2]))
+    # the batched solves' rounding only (the harness allows 1e-3 px)
+    np.testing.assert_allclose(model.predict(one).denoised_box[0], pred.denoised_box[2], atol=1e-6)
+    model.save(tmp_path)
+    again = WindowRigPose(modes=1, pose_solver="gls-shared", rig_check=True)
+    again.load(tmp_path)
+    np.testing.assert_array_equal(again.predict(inp).denoised_box, pred.denoised_box)
+    state = json.loads((tmp_path / "model.json").read_text())
+    state["gps_shared"] = None                          # as a checkpoint of the default solver has it
+    (tmp_path / "model.json").write_text(json.dumps(state))
+    WindowRigPose(modes=1).load(tmp_path)
+    with pytest.raises(ModelError, match="gls-shared.*no shared GPS covariance"):
+        WindowRigPose(modes=1, pose_solver="gls-shared").load(tmp_path)

@@ -1,0 +1,116 @@
+"""The pose GLS with a GPS error shared by a window's agents (baselines.pose_gls.gls_pose_shared):
+the Woodbury solve equals the dense joint one, a shared drift no longer turns the heading, nothing
+shared is plain GLS, and the shared covariance is learned between agents, not within one."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from oostraj_bench.baselines.pose_gls import (LagCovariance, PointGroup, gls_pose, gls_pose_shared, rotate,
+                                               shared_lag_covariance)
+
+from tests.baselines.test_pose_gls import N_FRAMES, STEP, _gauss_markov, _scene
+
+LAGS = np.arange(400)
+
+
+def _cov(table: np.ndarray) -> LagCovariance:
+    return LagCovariance(tuple(float(v) for v in table), -30.0, 0.0)
+
+
+OWN = _cov(0.8 * np.exp(-LAGS / 40.0) + 0.3 * (LAGS == 0))
+SHARED = _cov(4.0 * np.exp(-LAGS / 200.0))
+
+
+def _dense_pose(groups: list[PointGroup], start: np.ndarray, own: LagCovariance, shared: LagCovariance) -> np.ndarray:
+    """One Gauss-Newton step of the joint GLS with the whole (points x points) covariance written out."""
+    out = []
+    for b in range(len(start)):
+        loc = np.concatenate([g.local[b].reshape(-1, 2) for g in groups])
+        wor = np.concatenate([g.world[b].reshape(-1, 2) for g in groups])
+        var = np.concatenate([g.var[b].reshape(-1) for g in groups])
+        fr = np.concatenate([np.tile(g.frames, g.local.shape[1]) for g in groups])
+        ag = np.concatenate([k * 100 + np.repeat(np.arange(g.local.shape[1]), len(g.frames)) for k, g in enumerate(groups)])
+        lag = fr[:, None] - fr[None, :]
+        S = shared.at(lag) + (ag[:, None] == ag[None, :]) * own.at(lag) + np.diag(var)
+        yaw = start[b, 2]
+        t = rotate(np.array([yaw]), loc[None])[0]
+        # rows: x residual, y residual for every point; unknowns (x, y, dyaw)
+        J = np.zeros((len(loc), 2, 3))
+        J[:, 0, 0] = J[:, 1, 1] = 1.0
+        J[:, 0, 2], J[:, 1, 2] = -t[:, 1], t[:, 0]
+        r = wor - t
+        Si = np.linalg.inv(S)
+        A = sum(np.einsum("pi,pq,qj->ij", J[:, k], Si, J[:, k]) for k in range(2))
+        rhs = sum(np.einsum("pi,pq,q->i", J[:, k], Si, r[:, k]) for k in range(2))
+        sol = np.linalg.solve(A, rhs)
+        out.append([sol[0], sol[1], yaw + sol[2]])
+    return np.array(out)
+
+
+def _two_groups(rng: np.random.Generator, B: int) -> tuple[list[PointGroup], np.ndarray]:
+    pose = np.column_stack([rng.uniform(-20, 20, (B, 2)), rng.uniform(-np.pi, np.pi, B)])
+    local, world = _scene(rng, B, 3, pose)
+    frames = np.arange(0, N_FRAMES, STEP)
+    world = world + rng.normal(0.0, 1.0, world.shape)
+    cal_local, cal_world = _scene(rng, B, 2, pose)
+    cal_world = cal_world[:, :, :8] + rng.normal(0.0, 1.0, cal_world[:, :, :8].shape)
+    var = rng.uniform(0.01, 0.2, local.shape[:-1])
+    var[0, 1, 4:9] = 1e8                                      # missing points
+    groups = [PointGroup(local, world, var, frames),
+              PointGroup(cal_local[:, :, :8], cal_world, np.full(cal_world.shape[:-1], 0.05), (np.arange(8) - 8) * 25)]
+    return groups, pose
+
+
+def test_the_woodbury_solve_is_the_dense_joint_solve() -> None:
+    rng = np.random.default_rng(10)
+    groups, pose = _two_groups(rng, 4)
+    start = pose + np.array([1.0, -2.0, math.radians(5.0)])
+    got = gls_pose_shared(groups, start, OWN, SHARED, iterations=1)
+    np.testing.assert_allclose(got, _dense_pose(groups, start, OWN, SHARED), atol=1e-8)
+
+
+def test_nothing_shared_is_plain_gls() -> None:
+    rng = np.random.default_rng(11)
+    groups, pose = _two_groups(rng, 5)
+    start = pose + np.array([0.5, 0.5, math.radians(3.0)])
+    none = _cov(np.zeros(len(LAGS)))
+    np.testing.assert_allclose(gls_pose_shared(groups, start, OWN, none, 3), gls_pose(groups, start, OWN, 3), atol=1e-9)
+
+
+def test_a_drift_every_agent_shares_does_not_turn_the_heading() -> None:
+    """The agents' GPS drifts together (a scene's error field) and a little on its own: modelled as
+    shared, the heading is found far better than by GLS that gives each agent the whole error."""
+    rng = np.random.default_rng(12)
+    B, A = 300, 3
+    pose = np.column_stack([np.zeros((B, 2)), rng.uniform(-np.pi, np.pi, B)])
+    local, world = _scene(rng, B, A, pose)
+    n = local.shape[2]
+    common = _gauss_markov(rng, (B, N_FRAMES, 2), 2.0, 200.0)[:, ::STEP][:, None]      # (B, 1, n, 2)
+    own = _gauss_markov(rng, (B * A, N_FRAMES, 2), 0.9, 40.0)[:, ::STEP].reshape(B, A, n, 2)
+    noisy = world + common + own + rng.normal(0.0, 0.3, world.shape)
+    group = PointGroup(local, noisy, np.full(local.shape[:-1], 0.09), np.arange(0, N_FRAMES, STEP))
+    own_cov = _cov(0.81 * np.exp(-LAGS / 40.0))
+    shared_cov = _cov(4.0 * np.exp(-LAGS / 200.0))
+    total = _cov(np.asarray(own_cov.table) + np.asarray(shared_cov.table))
+    err = {}
+    for name, got in (("shared", gls_pose_shared([group], pose, own_cov, shared_cov, 4)),
+                      ("per-agent", gls_pose([group], pose, total, 4))):
+        err[name] = np.degrees(np.abs(np.angle(np.exp(1j * (got[:, 2] - pose[:, 2])))))
+    assert np.median(err["shared"]) < 0.6 * np.median(err["per-agent"]), {k: np.median(v) for k, v in err.items()}
+
+
+def test_the_shared_covariance_is_the_one_between_agents() -> None:
+    rng = np.random.default_rng(13)
+    B, A, T = 3000, 3, 60
+    common = _gauss_markov(rng, (B, T, 2), 1.5, 100.0)[:, None]
+    own = rng.normal(0.0, 1.0, (B, A, T, 2))
+    ok = rng.random((B, A, T)) > 0.1
+    err = common + own
+    err[~ok] = 1e3                                            # garbage where missing
+    table = shared_lag_covariance(err, ok)
+    for lag in (0, 10, 59):
+        assert table[lag] == pytest.approx(2.25 * math.exp(-lag / 100.0), rel=0.1)

@@ -60,7 +60,8 @@ _PROBE = """<script>window.addEventListener('load', function () {
     });
   } catch (e) { out.errors.push('probe: ' + e); }
   var doc = window.parent.document;   // the frame's page: --dump-dom prints the outer page
-  var pre = doc.createElement('pre'); pre.id = 'probe'; pre.textContent = JSON.stringify(out);
+  var pre = doc.createElement('pre'); pre.id = 'probe-' + window.frameElement.dataset.width;
+  pre.textContent = JSON.stringify(out);
   doc.body.appendChild(pre);
 });</script>"""
 
@@ -77,19 +78,21 @@ def flags(browser: str, profile: Path) -> list[str]:
             f"--user-data-dir={profile}"]
 
 
-def probe(browser: str, page: Path, width: int, profile: Path) -> dict:
-    """Open a probed copy of ``page`` (beside it, so that its relative links hold) in a frame
-    ``width`` CSS px wide (Chromium's headless window is at least 500 px: a frame gives any
-    width) and return what the probe found: ``errors``, ``width`` [scroll, client], ``wide``
-    (elements past the right edge), ``images`` [src, natural width], ``tables`` (sortable tables
-    checked) and ``unsorted`` (table:column direction where a click did not sort)."""
+def probe(browser: str, page: Path, widths: tuple[int, ...], profile: Path) -> dict[int, dict]:
+    """Open a probed copy of ``page`` (beside it, so that its relative links hold) in one frame
+    per width of ``widths`` (CSS px; Chromium's headless window is at least 500 px: a frame gives
+    any width), all in one Chromium, and return per width what the probe found: ``errors``,
+    ``width`` [scroll, client], ``wide`` (elements past the right edge), ``images`` [src, natural
+    width], ``tables`` (sortable tables checked) and ``unsorted`` (table:column direction where a
+    click did not sort)."""
     text = page.read_text(encoding="utf-8")
     assert text.count("<head>") == 1 and text.count("</body>") == 1, page
     copy = page.with_name(f".probe-{page.name}")
     frame = page.with_name(f".probe-frame-{page.name}")
     copy.write_text(text.replace("<head>", "<head>" + _CATCH).replace("</body>", _PROBE + "</body>"), encoding="utf-8")
-    frame.write_text(f"<!doctype html><html><head></head><body style='margin:0'><iframe src='{copy.name}' "
-                     f"style='width:{width}px;height:900px;border:0'></iframe></body></html>", encoding="utf-8")
+    frames = "".join(f"<iframe src='{copy.name}' data-width='{w}' style='display:block;width:{w}px;height:900px;border:0'>"
+                     "</iframe>" for w in widths)
+    frame.write_text(f"<!doctype html><html><head></head><body style='margin:0'>{frames}</body></html>", encoding="utf-8")
     try:
         dom = subprocess.run(flags(browser, profile) + ["--allow-file-access-from-files", "--window-size=1400,900",
                                                         "--dump-dom", frame.as_uri()],
@@ -98,6 +101,9 @@ def probe(browser: str, page: Path, width: int, profile: Path) -> dict:
         copy.unlink()
         frame.unlink()
     assert dom.returncode == 0, dom.stderr[-1000:]
-    found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout, re.S)
-    assert found, f"{page}: the probe did not run: " + dom.stdout[-500:]
-    return json.loads(html_lib.unescape(found.group(1)))
+    out = {}
+    for w in widths:
+        found = re.search(rf"<pre id=\"probe-{w}\">(.*?)</pre>", dom.stdout, re.S)
+        assert found, f"{page} at {w} px: the probe did not run: " + dom.stdout[-500:]
+        out[w] = json.loads(html_lib.unescape(found.group(1)))
+    return out

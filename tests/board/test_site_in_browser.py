@@ -24,8 +24,7 @@ def _pages(site: Path) -> list[Path]:
 
 def _check(browser: str, page: Path, profile: Path) -> int:
     """Probe ``page`` at each width; return the number of sortable tables it checked."""
-    for width in WIDTHS:
-        got = probe(browser, page, width, profile)
+    for width, got in probe(browser, page, WIDTHS, profile).items():
         where = f"{page.name} at {width} px"
         assert got["errors"] == [], (where, got["errors"])
         assert got["width"] == [width, width] and got["wide"] == [], (where, got["width"], got["wide"])

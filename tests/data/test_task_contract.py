@@ -5,7 +5,9 @@ run as :func:`generators.pipeline.generate` does (:func:`draw_task`, :func:`run_
   OpenCV's CPU dispatch as is, without AVX-512, and without AVX2 and AVX-512, its work files are
   the same bytes, and the bytes the published manifest (``identities.json``) holds for it; a task
   on the float grid keeps them also when every transcendental numpy function moves its result by
-  an ulp (``scene_digests.py --ulp-jitter``: what another machine's math kernels do);
+  an ulp (``scene_digests.py --ulp-jitter``: what another machine's math kernels do), checked in
+  the same interpreter as the dispatch without AVX2 (bytes that hold under each perturbation
+  hold under both, and one interpreter instead of two halves the suite's slowest work);
 * its tables follow the schema;
 * its cameras fit the camera mode: a static camera is one row of frame -1; a moving camera is one
   row per frame of the scene (its carrier's frames, every track on one of them), with the ego
@@ -125,7 +127,12 @@ def _digests(proc: subprocess.Popen) -> dict[str, str]:
 def dispatch_runs() -> dict[str, subprocess.Popen]:
     """The first test scene of every mini in fresh interpreters under each dispatch setting,
     started at once (they run beside this process's own runs; read with :func:`_digests`)."""
-    procs = {"no AVX2, no AVX-512": _start(NO_AVX2, MINIS), "ulp jitter": _start({}, ["--ulp-jitter", *GRIDDED])}
+    # one interpreter for both perturbations where a mini is on the float grid (the bytes must
+    # hold under each, so they must hold under both; half the suite's slowest work)
+    procs = {"no AVX2, no AVX-512, ulp jitter": _start(NO_AVX2, ["--ulp-jitter", *GRIDDED])}
+    plain = [t for t in MINIS if t not in GRIDDED]
+    if plain:
+        procs["no AVX2, no AVX-512"] = _start(NO_AVX2, plain)
     if _has_avx512():   # elsewhere it is the dispatch as is, which this process runs
         procs["no AVX-512"] = _start(NO_AVX512, MINIS)
     yield procs
@@ -160,13 +167,10 @@ def test_the_scene_is_the_same_bytes_on_every_cpu(scene: Scene, dispatch_digests
     published = manifest["tasks"][scene.task]["first_test_scene"]
     assert here == published, (f"{scene.task} {scene.scene_id}: its bytes moved from the published manifest "
                                "(identities.json); see README 'Identities' for how to update it")
-    jittered = False
-    for setting, digests in dispatch_digests.items():
-        if setting == "ulp jitter":
-            jittered = scene.task in GRIDDED and digests[scene.task] != here
-            continue
-        assert digests[scene.task] == here, f"{scene.task} {scene.scene_id}: other bytes with {setting}"
-    assert not jittered, f"{scene.task} {scene.scene_id}: other bytes with ulp jitter"
+    settings = [setting for setting, digests in dispatch_digests.items() if scene.task in digests]
+    assert settings, f"{scene.task}: run under no other dispatch"
+    for setting in settings:
+        assert dispatch_digests[setting][scene.task] == here, f"{scene.task} {scene.scene_id}: other bytes with {setting}"
 
 
 SYNTHETIC = [t for t in REGISTRY.registration_order() if REGISTRY.get(t).producer]

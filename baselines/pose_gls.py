@@ -216,6 +216,28 @@ def shared_chi2(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, 
     return np.where(np.isfinite(pose).all(1), out, np.nan)
 
 
+def shared_pose_covariance(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, shared: LagCovariance,
+                           chunk: int = 256) -> np.ndarray:
+    """(B, 3, 3) the covariance of ``(x, y, yaw)`` (m^2, m rad, rad^2) that
+    :func:`gls_pose_shared`'s model gives the poses ``pose`` (B, 3): the inverse of its normal
+    equations about their headings (the Cramer-Rao bound where the covariances are right). NaN
+    where the equations are singular or the pose is."""
+    pose = np.asarray(pose, np.float64)
+    out = np.full((len(pose), 3, 3), np.nan)
+    yaw = np.nan_to_num(pose[:, 2])
+    for lo in range(0, len(pose), chunk):
+        sl = slice(lo, lo + chunk)
+        A, _, _ = _shared_normal_equations([PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups],
+                                           yaw[sl], own, shared)
+        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
+        good = np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12
+        part = out[sl]
+        part[good] = np.linalg.inv(A[good])
+        out[sl] = part
+    out[~np.isfinite(pose).all(1)] = np.nan
+    return out
+
+
 def gls_pose_shared(groups: list[PointGroup], start: np.ndarray, own: LagCovariance, shared: LagCovariance,
                     iterations: int = 3, chunk: int = 256) -> np.ndarray:
     """:func:`gls_pose` where the agents' GPS errors share a part (a scene's error field): (B, 3)

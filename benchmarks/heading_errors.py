@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oostraj_bench.baselines.pose_gls import LagCovariance, _shared_normal_equations
+from oostraj_bench.baselines.pose_gls import LagCovariance, shared_pose_covariance
 from oostraj_bench.baselines.rig_geometry import decompose_cameras
 from oostraj_bench.evaluation import metrics as M
 from oostraj_bench.evaluation.fitting import load_checkpoint
@@ -38,20 +38,11 @@ def _predict(model, inputs, pose: np.ndarray, rig: tuple):
     return model._fallback(pred, inputs, missing) if missing.any() else pred
 
 
-def _heading_sd(model, inputs, pose: np.ndarray, rig: tuple, chunk: int = 512) -> np.ndarray:
-    """(B,) the heading's standard deviation (rad) the pose fit's own covariance gives."""
+def _heading_sd(model, inputs, pose: np.ndarray, rig: tuple) -> np.ndarray:
+    """(B,) the heading's standard deviation (rad) that the pose fit's own covariance gives."""
     own, shared = model.gps_shared if model.gps_shared is not None else (model.gps_cov, LagCovariance((0.0,), -700.0, 0.0))
-    out = np.full(len(pose), np.nan)
-    for lo in range(0, len(pose), chunk):
-        idx = np.arange(lo, min(lo + chunk, len(pose)))
-        from oostraj_bench.data.samples import take_windows
-
-        part = take_windows(inputs, idx)
-        groups = model._gls_groups(part, tuple(np.asarray(v)[idx] if np.ndim(v) else v for v in rig))
-        A, _, _ = _shared_normal_equations(groups, np.nan_to_num(pose[idx, 2]), own, shared)
-        ok = np.abs(np.linalg.det(A)) > 1e-300
-        out[idx[ok]] = np.sqrt(np.maximum(np.linalg.inv(A[ok])[:, 2, 2], 0.0))
-    return out
+    cov = shared_pose_covariance(model._gls_groups(inputs, rig), pose, own, shared)
+    return np.sqrt(np.maximum(cov[:, 2, 2], 0.0))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from oostraj_bench.baselines.pose_gls import (LagCovariance, PointGroup, gls_pose, gls_pose_shared, rotate,
-                                               shared_lag_covariance)
+                                               shared_chi2, shared_lag_covariance, shared_pose_covariance)
 
 from tests.baselines.test_pose_gls import N_FRAMES, STEP, _gauss_markov, _scene
 
@@ -101,6 +101,14 @@ def test_a_drift_every_agent_shares_does_not_turn_the_heading() -> None:
                       ("per-agent", gls_pose([group], pose, total, 4))):
         err[name] = np.degrees(np.abs(np.angle(np.exp(1j * (got[:, 2] - pose[:, 2])))))
     assert np.median(err["shared"]) < 0.6 * np.median(err["per-agent"]), {k: np.median(v) for k, v in err.items()}
+    # the model's own heading sd is the error's: |error / sd| has a normal's median (0.674)
+    got = gls_pose_shared([group], pose, own_cov, shared_cov, 4)
+    sd = np.sqrt(shared_pose_covariance([group], got, own_cov, shared_cov)[:, 2, 2])
+    z = np.abs(np.angle(np.exp(1j * (got[:, 2] - pose[:, 2])))) / sd
+    assert 0.55 < np.median(z) < 0.8, np.median(z)
+    # and the misfit is a chi-square of about two per point where the model holds
+    chi2 = shared_chi2([group], got, own_cov, shared_cov)
+    assert 0.8 < np.mean(chi2) / (2 * A * n - 3) < 1.2, np.mean(chi2) / (2 * A * n - 3)
 
 
 def test_the_shared_covariance_is_the_one_between_agents() -> None:

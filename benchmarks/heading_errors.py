@@ -73,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         right = pose.copy()
         right[:, 2] = cams["yaw"]
         s_true = _sums(_predict(model, inp, right, rig), truth)
-        print(f"  {name} ({meta.config or 'default config'}): the cameras {secs:.0f} s\n"
-              f"    heading error deg: median {np.degrees(np.median(err)):.2f}, 90th {np.degrees(np.percentile(err, 90)):.2f}, "
-              f"rms {np.degrees(np.sqrt(np.mean(err ** 2))):.2f}; mount height off by > 2 m in {100 * gross.mean():.2f}% of windows\n"
+        print(f"  {name} ({meta.config or 'default config'}): the cameras {secs:.0f} s; "
+              f"{int(np.isnan(err).sum())} windows without a pose (their type's mean box)\n"
+              f"    heading error deg: median {np.degrees(np.nanmedian(err)):.2f}, 90th {np.degrees(np.nanpercentile(err, 90)):.2f}, "
+              f"rms {np.degrees(np.sqrt(np.nanmean(err ** 2))):.2f}; mount height off by > 2 m in {100 * gross.mean():.2f}% of windows\n"
               f"    the fit's own heading sd deg: median {np.degrees(np.nanmedian(sd)):.2f}; median |error / sd| "
               f"{np.nanmedian(z):.2f} (0.67 where the fit knows its error), windows beyond 4 sd {100 * np.nanmean(z > 4):.1f}%\n"
               f"    test SUM {s.mean():.3f} (median {np.median(s):.3f}); with the true heading {s_true.mean():.3f}")
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for (name, e), colour in zip(errs.items(), ("0.45", "tab:blue", "tab:orange", "tab:green")):
-        x = np.sort(np.degrees(e))
+        x = np.sort(np.degrees(e[np.isfinite(e)]))
         ax.plot(x, np.arange(1, len(x) + 1) / len(x), color=colour, lw=1.8, label=name)
     ax.set_xscale("log")
     ax.set_xlim(0.05, 90)

@@ -125,8 +125,7 @@ def gls_pose(groups: list[PointGroup], start: np.ndarray, cov: LagCovariance, it
                 a_, b_ = _normal_equations(part, yaw[sl], cov)
                 A[sl] += a_
                 b[sl] += b_
-        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
-        good = np.isfinite(pose).all(1) & (np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12)
+        good = np.isfinite(pose).all(1) & _solvable(A)
         if not good.any():
             break
         sol = np.linalg.solve(A[good], b[good][..., None])[..., 0]
@@ -195,6 +194,24 @@ def _shared_normal_equations(groups: list[PointGroup], yaw: np.ndarray, own: Lag
     return A, b, Gm[:, 3, 3] + Gm[:, 4, 4]
 
 
+def _solvable(A: np.ndarray) -> np.ndarray:
+    """(B,) bool: where the normal equations ``A`` (B, 3, 3) are not singular (scaled determinant)."""
+    scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
+    return np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12
+
+
+def _shared_system(groups: list[PointGroup], yaw: np.ndarray, own: LagCovariance, shared: LagCovariance,
+                   chunk: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_shared_normal_equations` of every window, ``chunk`` windows at a time (bounded memory)."""
+    B = len(yaw)
+    A, b, c = np.zeros((B, 3, 3)), np.zeros((B, 3)), np.zeros(B)
+    for lo in range(0, B, chunk):
+        sl = slice(lo, lo + chunk)
+        A[sl], b[sl], c[sl] = _shared_normal_equations(
+            [PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups], yaw[sl], own, shared)
+    return A, b, c
+
+
 def shared_chi2(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, shared: LagCovariance,
                 chunk: int = 256) -> np.ndarray:
     """(B,) how badly the points fit the poses ``pose`` (B, 3) at their best: the Mahalanobis
@@ -202,18 +219,11 @@ def shared_chi2(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, 
     residuals under :func:`gls_pose_shared`'s covariance, the pose's own three unknowns fitted
     out (linearised about its heading). NaN where the pose is."""
     pose = np.asarray(pose, np.float64)
-    out = np.full(len(pose), np.nan)
-    yaw = np.nan_to_num(pose[:, 2])
-    for lo in range(0, len(pose), chunk):
-        sl = slice(lo, lo + chunk)
-        A, b, c = _shared_normal_equations([PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups],
-                                           yaw[sl], own, shared)
-        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
-        good = np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12
-        fit = np.zeros(len(A))
-        fit[good] = np.einsum("bi,bi->b", b[good], np.linalg.solve(A[good], b[good][..., None])[..., 0])
-        out[sl] = np.where(good, c - fit, np.nan)
-    return np.where(np.isfinite(pose).all(1), out, np.nan)
+    A, b, c = _shared_system(groups, np.nan_to_num(pose[:, 2]), own, shared, chunk)
+    good = _solvable(A)
+    fit = np.zeros(len(A))
+    fit[good] = np.einsum("bi,bi->b", b[good], np.linalg.solve(A[good], b[good][..., None])[..., 0])
+    return np.where(good & np.isfinite(pose).all(1), c - fit, np.nan)
 
 
 def shared_pose_covariance(groups: list[PointGroup], pose: np.ndarray, own: LagCovariance, shared: LagCovariance,
@@ -223,18 +233,10 @@ def shared_pose_covariance(groups: list[PointGroup], pose: np.ndarray, own: LagC
     equations about their headings (the Cramer-Rao bound where the covariances are right). NaN
     where the equations are singular or the pose is."""
     pose = np.asarray(pose, np.float64)
+    A, _, _ = _shared_system(groups, np.nan_to_num(pose[:, 2]), own, shared, chunk)
+    good = _solvable(A) & np.isfinite(pose).all(1)
     out = np.full((len(pose), 3, 3), np.nan)
-    yaw = np.nan_to_num(pose[:, 2])
-    for lo in range(0, len(pose), chunk):
-        sl = slice(lo, lo + chunk)
-        A, _, _ = _shared_normal_equations([PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups],
-                                           yaw[sl], own, shared)
-        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
-        good = np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12
-        part = out[sl]
-        part[good] = np.linalg.inv(A[good])
-        out[sl] = part
-    out[~np.isfinite(pose).all(1)] = np.nan
+    out[good] = np.linalg.inv(A[good])
     return out
 
 
@@ -250,14 +252,9 @@ def gls_pose_shared(groups: list[PointGroup], start: np.ndarray, own: LagCovaria
     pose = np.array(start, np.float64, copy=True)
     B = len(pose)
     for _ in range(iterations):
-        A, b = np.zeros((B, 3, 3)), np.zeros((B, 3))
         yaw = np.nan_to_num(pose[:, 2])
-        for lo in range(0, B, chunk):
-            sl = slice(lo, lo + chunk)
-            part = [PointGroup(g.local[sl], g.world[sl], g.var[sl], g.frames) for g in groups]
-            A[sl], b[sl], _ = _shared_normal_equations(part, yaw[sl], own, shared)
-        scale = np.maximum(np.abs(np.einsum("bii->bi", A)).max(-1), 1e-300)
-        good = np.isfinite(pose).all(1) & (np.abs(np.linalg.det(A / scale[:, None, None])) > 1e-12)
+        A, b, _ = _shared_system(groups, yaw, own, shared, chunk)
+        good = np.isfinite(pose).all(1) & _solvable(A)
         if not good.any():
             break
         sol = np.linalg.solve(A[good], b[good][..., None])[..., 0]

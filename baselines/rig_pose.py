@@ -379,6 +379,13 @@ class RigPose:
         rig = self.window_rig(inputs)
         return self.fit_poses(inputs, rig), rig
 
+    def gls_covariances(self) -> tuple[LagCovariance, LagCovariance]:
+        """(each agent's own, the shared) GPS error covariance by lag of the pose fit's model:
+        the learned split with ``gls-shared``, else the whole error each agent's own."""
+        if self.gps_shared is not None:
+            return self.gps_shared
+        return self.gps_cov, LagCovariance((0.0,), -700.0, 0.0)
+
     def pose_misfit(self, inputs: Inputs, pose: np.ndarray, rig: tuple) -> np.ndarray:
         """(B,) how badly each window's context fits the camera of pose ``pose`` (B, 3) on rig
         ``rig``: the chi-square of the GPS residuals (:func:`baselines.pose_gls.shared_chi2`,
@@ -387,9 +394,7 @@ class RigPose:
         ``max_range_m`` or above the horizon) and another rig might, so that rigs are compared
         on the same points."""
         groups = self._gls_groups(inputs, rig)
-        own, shared = self.gps_shared if self.gps_shared is not None else (
-            self.gps_cov, LagCovariance((0.0,), -700.0, 0.0))
-        chi2 = shared_chi2(groups, pose, own, shared)
+        chi2 = shared_chi2(groups, pose, *self.gls_covariances())
         lost = sum(g.lost.reshape(len(pose), -1).sum(1) for g in groups if g.lost is not None)
         return chi2 + 2.0 * lost
 

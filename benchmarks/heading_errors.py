@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oostraj_bench.baselines.pose_gls import LagCovariance, shared_pose_covariance
+from oostraj_bench.baselines.pose_gls import shared_pose_covariance
 from oostraj_bench.baselines.rig_geometry import decompose_cameras
 from oostraj_bench.evaluation import metrics as M
 from oostraj_bench.evaluation.fitting import load_checkpoint
@@ -40,8 +40,7 @@ def _predict(model, inputs, pose: np.ndarray, rig: tuple):
 
 def _heading_sd(model, inputs, pose: np.ndarray, rig: tuple) -> np.ndarray:
     """(B,) the heading's standard deviation (rad) that the pose fit's own covariance gives."""
-    own, shared = model.gps_shared if model.gps_shared is not None else (model.gps_cov, LagCovariance((0.0,), -700.0, 0.0))
-    cov = shared_pose_covariance(model._gls_groups(inputs, rig), pose, own, shared)
+    cov = shared_pose_covariance(model._gls_groups(inputs, rig), pose, *model.gls_covariances())
     return np.sqrt(np.maximum(cov[:, 2, 2], 0.0))
 
 

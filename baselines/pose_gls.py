@@ -155,6 +155,20 @@ def shared_lag_covariance(err: np.ndarray, ok: np.ndarray, clip_sigmas: float = 
     return out
 
 
+def nearest_psd(C: np.ndarray) -> np.ndarray:
+    """The symmetric positive semi-definite matrix nearest (Frobenius) to a symmetric ``C``
+    (G, G): its negative eigenvalues set to zero (``C`` itself where it has none). A covariance
+    read off a measured table by lag (and its fitted tail beyond it) need not be a valid
+    covariance on a grid: v3's shared GPS table, nearly flat over 100 frames, has eigenvalues
+    down to -0.2 m^2 on a window's grid with its calibration history; an error common to 24
+    agents scales such a direction by 24^2, and the joint matrix stops being a covariance (a
+    negative chi-square, a pose tens of metres off)."""
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    if w.min() >= 0.0:
+        return C
+    return (V * np.maximum(w, 0.0)) @ V.T
+
+
 def _shared_normal_equations(groups: list[PointGroup], yaw: np.ndarray, own: LagCovariance,
                              shared: LagCovariance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_normal_equations` with every agent's GPS error the sum of its own (``own``, by
@@ -165,7 +179,7 @@ def _shared_normal_equations(groups: list[PointGroup], yaw: np.ndarray, own: Lag
     grid are solved, never the whole (sum of points)^2 system. Also (B,) ``r' S^-1 r``, the
     residuals' Mahalanobis square about headings ``yaw`` before the pose is fitted."""
     grid = np.unique(np.concatenate([g.frames for g in groups]))
-    C = shared.at(grid[:, None] - grid[None, :])                                   # (G, G)
+    C = nearest_psd(shared.at(grid[:, None] - grid[None, :]))                      # (G, G)
     B, G = len(yaw), len(grid)
     zsz = np.zeros((B, 5, 5))
     Y = np.zeros((B, G, 5))          # U' S^-1 Z
@@ -175,7 +189,7 @@ def _shared_normal_equations(groups: list[PointGroup], yaw: np.ndarray, own: Lag
         grad = np.stack([-turned[..., 1], turned[..., 0]], axis=-1)
         Z = np.concatenate([np.ones(g.local.shape[:-1] + (1,)), grad, g.world - turned], axis=-1)   # (B, A, n, 5)
         n = len(g.frames)
-        S = own.at(g.frames[:, None] - g.frames[None, :])[None, None] + g.var[..., None] * np.eye(n)
+        S = nearest_psd(own.at(g.frames[:, None] - g.frames[None, :]))[None, None] + g.var[..., None] * np.eye(n)
         Sinv = np.linalg.inv(S)                                                     # (B, A, n, n)
         W = Sinv @ Z
         zsz += np.einsum("bani,banj->bij", Z, W, optimize=True)

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from oostraj_bench.baselines.pose_gls import (LagCovariance, PointGroup, gls_pose, gls_pose_shared, rotate,
+from oostraj_bench.baselines.pose_gls import (LagCovariance, PointGroup, gls_pose, gls_pose_shared, nearest_psd, rotate,
                                                shared_chi2, shared_lag_covariance, shared_pose_covariance)
 
 from tests.baselines.test_pose_gls import N_FRAMES, STEP, _gauss_markov, _scene
@@ -25,8 +25,10 @@ OWN = _cov(0.8 * np.exp(-LAGS / 40.0) + 0.3 * (LAGS == 0))
 SHARED = _cov(4.0 * np.exp(-LAGS / 200.0))
 
 
-def _dense_pose(groups: list[PointGroup], start: np.ndarray, own: LagCovariance, shared: LagCovariance) -> np.ndarray:
-    """One Gauss-Newton step of the joint GLS with the whole (points x points) covariance written out."""
+def _dense_pose(groups: list[PointGroup], start: np.ndarray, own: LagCovariance, shared: LagCovariance,
+                shared_matrix=None) -> np.ndarray:
+    """One Gauss-Newton step of the joint GLS with the whole (points x points) covariance written
+    out; the shared part ``shared.at(lag)``, or ``shared_matrix(frames)`` (P, P) where given."""
     out = []
     for b in range(len(start)):
         loc = np.concatenate([g.local[b].reshape(-1, 2) for g in groups])
@@ -35,7 +37,8 @@ def _dense_pose(groups: list[PointGroup], start: np.ndarray, own: LagCovariance,
         fr = np.concatenate([np.tile(g.frames, g.local.shape[1]) for g in groups])
         ag = np.concatenate([k * 100 + np.repeat(np.arange(g.local.shape[1]), len(g.frames)) for k, g in enumerate(groups)])
         lag = fr[:, None] - fr[None, :]
-        S = shared.at(lag) + (ag[:, None] == ag[None, :]) * own.at(lag) + np.diag(var)
+        sh = shared.at(lag) if shared_matrix is None else shared_matrix(fr)
+        S = sh + (ag[:, None] == ag[None, :]) * own.at(lag) + np.diag(var)
         yaw = start[b, 2]
         t = rotate(np.array([yaw]), loc[None])[0]
         # rows: x residual, y residual for every point; unknowns (x, y, dyaw)
@@ -122,3 +125,50 @@ def test_the_shared_covariance_is_the_one_between_agents() -> None:
     table = shared_lag_covariance(err, ok)
     for lag in (0, 10, 59):
         assert table[lag] == pytest.approx(2.25 * math.exp(-lag / 100.0), rel=0.1)
+
+
+def test_a_shared_table_that_is_no_covariance_on_the_grid_is_made_one() -> None:
+    """A measured shared table (nearly flat, a little noise at its end, a fitted tail) can have
+    negative eigenvalues on a window's grid; one error common to many agents then makes the joint
+    matrix indefinite, and a residual along its negative direction reads as a negative misfit (on
+    calib-v3: chi-square -27830, poses 90 m off). The solver uses the nearest covariance instead:
+    the misfit of any residual is >= 0, and the pose is the dense solve's with that covariance."""
+    lags = np.arange(100)
+    shared = LagCovariance(tuple(5.6 - 0.012 * lags + 0.1 * np.maximum(lags - 90, 0)), math.log(5.6), -0.0022)
+    own = LagCovariance(tuple(1.4 + 1.3 * np.exp(-lags / 20.0)), math.log(1.4), -0.001)
+    frames = np.arange(0, N_FRAMES, STEP)
+    history = frames - frames[-1] - STEP
+    grid = np.r_[history, frames]
+    assert np.linalg.eigvalsh(shared.at(grid[:, None] - grid[None, :])).min() < -0.5   # the table is no covariance
+    rng = np.random.default_rng(15)
+    B, A, n = 3, 6, len(frames)
+    pose = np.column_stack([rng.uniform(-20, 20, (B, 2)), rng.uniform(-np.pi, np.pi, B)])
+    parts = [_scene(rng, B, A, pose) for _ in range(2)]
+    # the joint (points x points) matrix of the raw tables and its most negative direction
+    fr = np.r_[np.tile(frames, A), np.tile(history, A)]
+    ag = np.repeat(np.arange(2 * A), n)
+    lag = fr[:, None] - fr[None, :]
+    S = shared.at(lag) + (ag[:, None] == ag[None, :]) * own.at(lag) + 0.02 * np.eye(len(fr))
+    w, V = np.linalg.eigh(S)
+    assert w[0] < 0
+    e = (10.0 * V[:, 0]).reshape(2, A, n)
+    groups = []
+    for k, f in enumerate((frames, history)):
+        local, world = parts[k]
+        world = world.copy()
+        world[..., 0] += e[k][None]                                   # every window: x residual along it
+        groups.append(PointGroup(local, world, np.full(local.shape[:-1], 0.02), f))
+    chi2 = shared_chi2(groups, pose, own, shared)
+    assert (chi2 > 0).all(), chi2
+    # the pose is the dense joint solve's on the nearest covariance of the shared table
+    near = nearest_psd(shared.at(grid[:, None] - grid[None, :]))
+    lookup = {int(a): i for i, a in enumerate(grid)}
+
+    start = pose + np.array([0.5, -0.5, math.radians(2.0)])
+    got = gls_pose_shared(groups, start, own, shared, iterations=1)
+    want = _dense_pose(groups, start, own, shared, shared_matrix=lambda f: near[np.ix_([lookup[int(x)] for x in f],
+                                                                                         [lookup[int(x)] for x in f])])
+    np.testing.assert_allclose(got, want, atol=1e-7)
+    # a covariance already one is left as it is
+    C = SHARED.at(grid[:, None] - grid[None, :])
+    assert nearest_psd(C) is C

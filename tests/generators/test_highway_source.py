@@ -264,7 +264,7 @@ def test_a_road_whose_ego_stands_still_is_simulated_again(monkeypatch: pytest.Mo
             rec.y = np.where(own, rec.y[own][0], rec.y)
         return rec, ego
     monkeypatch.setattr(hw, "record_highway", fake)
-    cfg = hw.HighwayConfig(duration_s=3.0, warmup_s=1.0, ego_max_stopped=0.25)
+    cfg = hw.HighwayConfig(duration_s=3.0, warmup_s=1.0, ego_max_stopped=0.25, vehicles_count=10)   # few: fast
     rec = hw.record_scene(cfg, 7, "s0000")
     assert seen == [hw.redraw_seed(7, k) for k in range(3)] and carrier_stopped_fraction(rec, 0.1) <= 0.25
     seen.clear()

@@ -61,6 +61,10 @@ class WindowRigPose(RigPose):
         #: them, and a box's log-height spread about them.
         self.head_m: dict[str, tuple[float, float, float]] = {}
         self.prior: RigPrior | None = None
+        #: During ``fit`` only: the window rigs already fitted, by (inputs, start), so that the
+        #: training predictions of RigPose's ``white_scales`` (which the rigs do not depend on)
+        #: fit each window's rigs once. None outside ``fit``.
+        self._rig_memo: dict | None = None
 
     def _rig_boxes(self, inputs: Inputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The context boxes (B, P, 4) px of every ``rig_step``-th frame, their weights (B, P)
@@ -86,7 +90,11 @@ class WindowRigPose(RigPose):
         box, w, types = self._rig_boxes(train.inputs)
         self.head_m, self.prior = learn_prior(box, w, np.asarray(train.inputs.camera_K, np.float64), rigs, types,
                                               RIG_TYPES)
-        super().fit(train, val)
+        self._rig_memo = {}
+        try:
+            super().fit(train, val)
+        finally:
+            self._rig_memo = None
 
     def _fits_rigs(self, inputs: Inputs) -> bool:
         return not (self.moving is not None or self.fixed_pose is not None or self.prior is None
@@ -98,6 +106,9 @@ class WindowRigPose(RigPose):
         one, or without the intrinsics."""
         if not self._fits_rigs(inputs):
             return super().window_rig(inputs)
+        key = (id(inputs), None if start is None else np.asarray(start, np.float64).tobytes())
+        if self._rig_memo is not None and key in self._rig_memo and self._rig_memo[key][0] is inputs:
+            return tuple(v.copy() for v in self._rig_memo[key][1])
         box, w, types = self._rig_boxes(inputs)
         head, extent, sigma = np.zeros(types.shape), np.zeros(types.shape), np.ones(types.shape)
         for kind, (h, e, sg) in self.head_m.items():
@@ -105,6 +116,8 @@ class WindowRigPose(RigPose):
         w = np.where(head > 0, w, 0.0)
         rig, _ = window_rigs(box, w, np.asarray(inputs.camera_K, np.float64), head, self.prior, extent, sigma,
                              start=start)
+        if self._rig_memo is not None:   # the inputs kept with it: their id is not reused while it lives
+            self._rig_memo[key] = (inputs, (rig[:, 0].copy(), rig[:, 1].copy(), rig[:, 2].copy()))
         return rig[:, 0], rig[:, 1], rig[:, 2]
 
     def window_cameras(self, inputs: Inputs) -> tuple[np.ndarray, tuple]:

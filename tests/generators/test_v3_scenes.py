@@ -362,3 +362,16 @@ def test_window_rig_pose_with_the_shared_gps_error_and_the_rig_checked(v3_tiny: 
     WindowRigPose(modes=1).load(tmp_path)
     with pytest.raises(ModelError, match="gls-shared.*no shared GPS covariance"):
         WindowRigPose(modes=1, pose_solver="gls-shared").load(tmp_path)
+    # fit's memo of the window rigs (shared by the white-scale candidates' training predictions)
+    # changes nothing: a fit that fits every rig afresh learns the same (planted: a memo keyed on
+    # the inputs alone, not the start, fails it)
+    assert model._rig_memo is None, "the memo lives during fit only"
+
+    class Afresh(WindowRigPose):
+        def window_rig(self, inputs, start=None):
+            self._rig_memo = None
+            return super().window_rig(inputs, start)
+
+    plain = Afresh(modes=1, pose_solver="gls-shared", rig_check=True)
+    plain.fit(task.train, task.val)
+    assert plain.white_scale_sums == model.white_scale_sums

@@ -14,14 +14,19 @@ width 256, 4 heads, feed-forward 1024, attending over all 100 frames (token stri
    the fit (training windows per second, the rig, noise and motion read off the training split)
    and the prediction of the test split (windows per second) of this project's model, beside the
    default OOSTraj's training throughput of item 1 in the same run (targets on static-v2: fit
-   under 10 minutes, prediction under 60 s).
+   under 10 minutes, prediction under 60 s). ``--model SPEC --config JSON`` times another of
+   this project's models the same way, e.g. the board's ``WindowRigPose (shared GPS + rig
+   check)``: ``--model baselines.rig_pose_window:WindowRigPose --config '{"pose_solver":
+   "gls-shared", "rig_check": true}'`` (issue 27's targets on the static task: fit under 15
+   minutes, prediction under 60 s).
 
-Run: ``python benchmarks/training.py [--paper-budget MINUTES] [--rig-pose DATASET_DIR]``.
+Run: ``python benchmarks/training.py [--paper-budget MINUTES] [--rig-pose DATASET_DIR [--model SPEC] [--config JSON]]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import torch
@@ -108,13 +113,14 @@ def bench_equal_budget(minutes: float, n_test: int = 500) -> dict[str, float]:
     return out
 
 
-def bench_rig_pose(path: str) -> dict[str, float]:
-    """RigPose's fit and test prediction on the dataset at ``path``: seconds and windows per second."""
-    from oostraj_bench.baselines.rig_pose import RigPose
+def bench_rig_pose(path: str, spec: str = "baselines.rig_pose:RigPose", config: dict | None = None) -> dict[str, float]:
+    """The fit and test prediction of the model ``spec`` (``module:Class``, RigPose by default)
+    with ``config`` on the dataset at ``path``: seconds and windows per second."""
+    from oostraj_bench.evaluation.protocol import load_model_class
     from oostraj_bench.evaluation.task_data import load_task
 
     task = load_task(None, data=path, progress=False)
-    model = RigPose()
+    model = load_model_class(spec)(**(config or {}))
     t0 = time.perf_counter()
     model.fit(task.train, task.val)
     fit_s = time.perf_counter() - t0
@@ -129,7 +135,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--paper-budget", type=float, help="also train both configs on synth-urban-static-v1 for this many minutes")
     ap.add_argument("--rig-pose", metavar="DATASET_DIR", help="also fit and run RigPose on this static-camera dataset")
+    ap.add_argument("--model", default="baselines.rig_pose:RigPose", help="with --rig-pose: the model (module:Class)")
+    ap.add_argument("--config", default="{}", help="with --rig-pose: the model's config, a JSON object")
     args = ap.parse_args()
+    try:
+        config = json.loads(args.config)
+    except json.JSONDecodeError as exc:
+        ap.error(f"--config: not JSON ({exc})")
+    if not isinstance(config, dict):
+        ap.error(f"--config: expected a JSON object, got {args.config!r}")
     t = bench_throughput()
     print(f"training    OOSTraj default {t['default_wps']:.0f} windows/s ({t['default_params'] / 1e6:.2f} M params), "
           f"paper size {t['paper_wps']:.1f} windows/s ({t['paper_params'] / 1e6:.1f} M params), "
@@ -140,10 +154,12 @@ def main() -> None:
               f"{e['n_test']:.0f} test windows: default {e['default_epochs']:.0f} epochs, test SUM {e['default_sum']:.2f}; "
               f"paper size {e['paper_epochs']:.0f} epochs, test SUM {e['paper_sum']:.2f}  (target: default <= paper size)")
     if args.rig_pose:
-        r = bench_rig_pose(args.rig_pose)
-        print(f"training    RigPose on {r['task']}: fit {r['fit_s']:.0f} s ({r['fit_wps']:.0f} training windows/s, "
+        r = bench_rig_pose(args.rig_pose, args.model, config)
+        name = args.model.rsplit(":", 1)[-1] + (f" {json.dumps(config, sort_keys=True)}" if config else "")
+        target = "under 600 s" if args.model == "baselines.rig_pose:RigPose" else "under 900 s on the static task"
+        print(f"training    {name} on {r['task']}: fit {r['fit_s']:.0f} s ({r['fit_wps']:.0f} training windows/s, "
               f"{r['fit_wps'] / t['default_wps']:.2f}x the default OOSTraj's training throughput above; target "
-              f"under 600 s), test prediction {r['predict_s']:.1f} s ({r['predict_wps']:.0f} windows/s; target "
+              f"{target}), test prediction {r['predict_s']:.1f} s ({r['predict_wps']:.0f} windows/s; target "
               f"under 60 s)")
 
 

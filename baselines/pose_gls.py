@@ -159,8 +159,8 @@ def nearest_psd(C: np.ndarray) -> np.ndarray:
     """The symmetric positive semi-definite matrix nearest (Frobenius) to a symmetric ``C``
     (G, G): its negative eigenvalues set to zero (``C`` itself where it has none). A covariance
     read off a measured table by lag (and its fitted tail beyond it) need not be a valid
-    covariance on a grid: v3's shared GPS table, nearly flat over 100 frames, has eigenvalues
-    down to -0.2 m^2 on a window's grid with its calibration history; an error common to 24
+    covariance on a grid: calib-v3's shared GPS table, nearly flat over 100 frames, has
+    eigenvalues down to -0.12 m^2 on a window's grid with its calibration history; an error common to 24
     agents scales such a direction by 24^2, and the joint matrix stops being a covariance (a
     negative chi-square, a pose tens of metres off)."""
     w, V = np.linalg.eigh(0.5 * (C + C.T))

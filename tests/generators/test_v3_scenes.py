@@ -375,3 +375,67 @@ def test_window_rig_pose_with_the_shared_gps_error_and_the_rig_checked(v3_tiny: 
     plain = Afresh(modes=1, pose_solver="gls-shared", rig_check=True)
     plain.fit(task.train, task.val)
     assert plain.white_scale_sums == model.white_scale_sums
+
+
+def test_rig_refine_starts_at_the_geometry_learns_what_it_leaves_and_keeps_its_checkpoint(v3_tiny: Path,
+                                                                                         tmp_path: Path) -> None:
+    """RigRefine (baselines/rig_refine.py): its untrained network gives WindowRigPose's boxes; on
+    windows whose true boxes all sit 150 px right of where the cameras draw them (an error no
+    geometry can know) it learns most of it through the projection (its val SUM well below the
+    geometry's on the scenes each cross-fitted network did not see); a window alone as in the batch, the same seed the same boxes, a checkpoint the
+    same boxes; windows of another shape or of a moving camera are refused in one line (planted:
+    the network's turn applied the wrong way round in the frame, or a gradient cut before the
+    projection, fail it)."""
+    import dataclasses
+
+    from oostraj_bench.baselines.rig_refine import RigRefine
+    from oostraj_bench.data.samples import take_windows
+    from oostraj_bench.evaluation.task_data import load_task
+    from oostraj_bench.infra.errors import ModelError
+
+    task = load_task("tiny-v3-test", data=v3_tiny, progress=False)
+
+    def shifted(ws, dx=150.0):
+        bo, bf = ws.truth.box_obs.copy(), ws.truth.box_future.copy()
+        bo[..., 0] += dx
+        bf[..., 0] += dx
+        return dataclasses.replace(ws, truth=dataclasses.replace(ws.truth, box_obs=bo, box_future=bf))
+
+    config = dict(epochs=6, lr=1e-2, width=64, progress=False)
+    model = RigRefine(**config)
+    model.fit(shifted(task.train), shifted(task.val))
+    cross = model.fit_report()["crossfit"]
+    assert cross["scenes"] == 3 and model.shrink > 0, cross
+    # the halves of the scenes each scored by the network fitted on the other half
+    assert cross["best_by_shrink"]["1"] < 0.85 * cross["geometry"], cross
+    inp = task.test.inputs
+    pred = model.predict(inp)
+    assert pred.future_box.shape[1] == 6 and np.allclose(pred.future_prob.sum(1), 1.0)
+    base = model.base.predict(inp)
+    net, model.net = model.net, model._net()            # an untrained network: the geometry's boxes
+    np.testing.assert_allclose(model.predict(inp).denoised_box, base.denoised_box, atol=2e-3)
+    np.testing.assert_allclose(model.predict(inp).future_box, base.future_box, atol=2e-3)
+    model.net = net
+    one = take_windows(inp, np.array([3]))
+    np.testing.assert_allclose(model.predict(one).future_box[0], pred.future_box[3], atol=1e-3)
+    model.save(tmp_path)
+    again = RigRefine(**config)
+    again.load(tmp_path)
+    np.testing.assert_array_equal(again.predict(inp).denoised_box, pred.denoised_box)
+    same = RigRefine(**config)
+    same.base = copy.deepcopy(model.base)               # the geometry's determinism is tested above
+    same.base.fit = lambda *args: None
+    same.fit(shifted(task.train), shifted(task.val))
+    np.testing.assert_array_equal(same.predict(inp).future_box, pred.future_box)
+    with pytest.raises(ModelError, match=r"RigRefine: trained for windows of \d+\+\d+ frames"):
+        again.predict(dataclasses.replace(inp, horizon=inp.horizon + 1))
+    moving = dataclasses.replace(inp, ego_sensor=np.zeros(inp.target_sensor.shape, np.float32))
+    with pytest.raises(ModelError, match="trained on a static camera, but these windows come from a moving one"):
+        again.predict(moving)
+    with pytest.raises(ModelError, match="RigRefine: the training windows come from a moving camera"):
+        RigRefine(**config).fit(dataclasses.replace(task.train, inputs=dataclasses.replace(
+            task.train.inputs, ego_sensor=np.zeros(task.train.inputs.target_sensor.shape, np.float32))))
+    (tmp_path / "model.json").write_text(json.dumps({**json.loads((tmp_path / "model.json").read_text()),
+                                                    "settings": {"width": 8}}))
+    with pytest.raises(ModelError, match="model.json: not a RigRefine checkpoint"):
+        RigRefine(**config).load(tmp_path)

@@ -335,8 +335,10 @@ class RigRefine:
                          self.den_knots, self.fut_knots, self.width)
 
     def _forward(self, f: Features, device: torch.device, dtype=torch.float32):
-        """The refined boxes of ``f`` (torch): denoised (B, T, 4), futures (B, K, H, 4), the
-        refined tracks (B, T, 2), (B, K, H, 2) and the mode logits (B, K)."""
+        """The refined boxes of ``f`` (torch): denoised (B, T, 4), futures (B, K, H, 4); the refined
+        denoised track (B, T, 2) m in the geometric camera's ground frame (the world's through
+        :func:`to_world` of the pose), the futures' points as drawn (B, K, H, 2) m; the mode
+        logits (B, K)."""
         t = lambda a, d=dtype: torch.as_tensor(np.ascontiguousarray(a), device=device, dtype=d)   # noqa: E731
         if self.frame == "motion":
             ctx, target, camera, psi = self._motion_inputs(f)
@@ -366,7 +368,11 @@ class RigRefine:
         box_d = render_boxes(den, hd, size, P, image)
         box_f = render_boxes(fut, hf[:, None].expand(fut.shape[:-1]), size, P, image)
         logits = logits + torch.log(t(f.prob).clamp(min=1e-9))
-        return box_d, box_f, den, fut, logits
+        # the denoised track in the geometric camera's frame: the turn moves the camera, not the
+        # target (its points turn about the camera only to be drawn through the turned camera)
+        c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+        track = torch.stack([c * den[..., 0] + s * den[..., 1], -s * den[..., 0] + c * den[..., 1]], -1)
+        return box_d, box_f, track, fut, logits
 
     def _motion_inputs(self, f: Features) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The network's inputs in the target's motion frame (origin at its last denoised point,
@@ -398,6 +404,21 @@ class RigRefine:
         kf = 4 * tt + 2
         tg[:, kf:kf + 2 * self.fut_knots] = move(tg[:, kf:kf + 2 * self.fut_knots].reshape(B, -1, 2)).reshape(B, -1)
         return ctx.astype(np.float32), tg.astype(np.float32), np.zeros_like(f.camera), psi
+
+    def turns(self, f: Features) -> np.ndarray:
+        """(B,) rad the network's turn of each window's camera heading (with its shrinkage; 0
+        in the motion frame and where there is no pose fit): the refined camera's heading is the
+        geometric one less this (the target's points turn by it about the camera)."""
+        if self.frame == "motion":
+            return np.zeros(len(f.valid))
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(f.valid), 2048):
+                p = f.take(np.arange(i, min(i + 2048, len(f.valid))))
+                t = lambda a, d=torch.float32: torch.as_tensor(np.ascontiguousarray(a), dtype=d)   # noqa: E731
+                yaw = self.net(t(p.ctx), t(p.ctx_mask, torch.bool), t(p.target), t(p.camera))[0]
+                out.append(np.where(p.valid, yaw.double().numpy() * self.shrink, 0.0))
+        return np.concatenate(out) if out else np.zeros(0)
 
     @staticmethod
     def _window_sums(box_d, box_f, obs, future):
@@ -586,10 +607,10 @@ class RigRefine:
         with torch.no_grad():
             for i in range(0, len(f.valid), 1024):
                 part = f.take(np.arange(i, min(i + 1024, len(f.valid))))
-                box_d, box_f, den, _, logits = self._forward(part, device, torch.float64)
+                box_d, box_f, track, _, logits = self._forward(part, device, torch.float64)
                 logits[:, 0] += self.primary_bias
                 dens.append(box_d.cpu().numpy()), futs.append(box_f.cpu().numpy())
-                worlds.append(to_world(part.pose, den.cpu().numpy())), probs.append(torch.softmax(logits, 1).cpu().numpy())
+                worlds.append(to_world(part.pose, track.cpu().numpy())), probs.append(torch.softmax(logits, 1).cpu().numpy())
         fut = np.concatenate(futs).astype(np.float32)
         prob = np.concatenate(probs)
         pred = Prediction(denoised_box=np.concatenate(dens).astype(np.float32),

@@ -388,6 +388,8 @@ def test_rig_refine_starts_at_the_geometry_learns_what_it_leaves_and_keeps_its_c
     projection, fail it)."""
     import dataclasses
 
+    import torch
+
     from oostraj_bench.baselines.rig_refine import RigRefine
     from oostraj_bench.data.samples import take_windows
     from oostraj_bench.evaluation.task_data import load_task
@@ -415,6 +417,15 @@ def test_rig_refine_starts_at_the_geometry_learns_what_it_leaves_and_keeps_its_c
     net, model.net = model.net, model._net()            # an untrained network: the geometry's boxes
     np.testing.assert_allclose(model.predict(inp).denoised_box, base.denoised_box, atol=2e-3)
     np.testing.assert_allclose(model.predict(inp).future_box, base.future_box, atol=2e-3)
+    # a turn of the camera alone moves every box and no point of the target's world track
+    # (planted: the world track taken from the points as drawn, turned with the camera, fails it)
+    turned = model._net()
+    with torch.no_grad():
+        turned.head.bias[0] = 1.0                       # 0.1 rad
+    model.net = turned
+    turn = model.predict(inp)
+    assert np.median(np.abs(turn.denoised_box[..., 0] - base.denoised_box[..., 0])) > 5.0
+    np.testing.assert_allclose(turn.denoised_world, base.denoised_world, atol=1e-3)
     model.net = net
     one = take_windows(inp, np.array([3]))
     np.testing.assert_allclose(model.predict(one).future_box[0], pred.future_box[3], atol=1e-3)

@@ -101,7 +101,7 @@ leaderboard: $(STAMP)
 	for t in $(V3_TASKS); do \
 		$(BIN)/oostraj reference --task $$t --results leaderboard/results || exit 1; \
 	done
-	$(BIN)/oostraj run-plan $(V3_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) "OOSTraj,RigPose,WindowRigPose,WindowRigPose (shared GPS + rig check)"
+	$(BIN)/oostraj run-plan $(V3_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) "OOSTraj,RigPose,WindowRigPose,WindowRigPose (shared GPS + rig check),RigRefine"
 	$(BIN)/oostraj run-plan $(EGO_V3_PLAN) --results leaderboard/results --workers 2 $(CHECKPOINTS) OOSTraj,RigPose
 	$(BIN)/oostraj run-plan $(TABLE1_FIXED_V3) --results leaderboard/results --workers 2
 	$(BIN)/oostraj run-plan $(TABLES_V3) --results leaderboard/results --workers 2

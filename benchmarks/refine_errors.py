@@ -17,7 +17,10 @@ import time
 
 import numpy as np
 
+import torch
+
 from oostraj_bench.baselines.rig_geometry import decompose_cameras
+from oostraj_bench.baselines.rig_refine import SHRINKS
 from oostraj_bench.data.samples import take_windows
 from oostraj_bench.evaluation import metrics as M
 from oostraj_bench.evaluation.fitting import load_checkpoint
@@ -59,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     heads["test windows (held-out maps)"] = _headings(model, inp, truth)
     refined = _sums(model.predict(inp), truth)
     shrink, model.shrink = model.shrink, 0.0
-    geometry = _sums(model.predict(inp), truth)
+    geo = model.predict(inp)
+    geometry = _sums(geo, truth)
     model.shrink = shrink
     print(f"  the test split twice (refined, geometry): {time.perf_counter() - t0:.0f} s")
     for name, (before, after) in heads.items():
@@ -71,6 +75,36 @@ def main(argv: list[str] | None = None) -> int:
     names = sorted(set(scenes.tolist()))
     by_g = np.array([geometry[scenes == s].mean() for s in names])
     by_r = np.array([refined[scenes == s].mean() for s in names])
+    # how much of the geometry's error is one per scene: each test scene's boxes moved sideways
+    # by that scene's median horizontal error (an oracle: it reads the test truth)
+    geo_fut = scored_future(geo)
+    err = np.concatenate([truth.box_obs - geo.denoised_box, truth.box_future - geo_fut], axis=1)[..., 0]
+    den, fut = geo.denoised_box.astype(np.float64).copy(), geo_fut.astype(np.float64).copy()
+    for s in sorted(set(scenes.tolist())):
+        sel = scenes == s
+        shift = np.median(err[sel])
+        den[sel, :, 0] += shift
+        fut[sel, :, 0] += shift
+    oracle = M.mse_d(den, truth.box_obs) + M.mse_p(den, fut, truth.box_obs, truth.box_future)
+    print(f"  the geometry with each test scene's median horizontal error taken off (an oracle): SUM {oracle.mean():.3f}")
+    # the test SUM at every shrinkage the cross-fit chose among, beside its held-out scenes' score
+    f = model.features(inp)
+    obs, future = np.nan_to_num(truth.box_obs.astype(np.float32)), np.nan_to_num(truth.box_future.astype(np.float32))
+    line = []
+    for a in SHRINKS:
+        model.shrink = a
+        d, p, lg = model._val_scores(f, obs, future, torch.device("cpu"))
+        lg = lg.copy()
+        lg[:, 0] += model.primary_bias
+        per = d + p[np.arange(len(d)), lg.argmax(1)]
+        per = np.where(f.valid, per, geometry)          # a window without a pose: the fallback box
+        held = model.crossfit.get("best_by_shrink", {}).get(f"{a:g}")
+        line.append(f"{a:g}: test {per.mean():.3f}" + (f" (cross-fit {held:.3f})" if held is not None else ""))
+    model.shrink = shrink
+    print("  SUM by the corrections' shrinkage: " + "; ".join(line))
+    vs = np.asarray(task.val.truth.scene_id).astype(str)
+    counts = np.sort(np.unique(vs, return_counts=True)[1])[::-1]
+    print(f"  the val split: {len(counts)} scenes, {100 * counts[:5].sum() / counts.sum():.0f}% of its windows in 5 of them")
     print(f"  test SUM geometry {geometry.mean():.3f} -> refined {refined.mean():.3f} (median {np.median(geometry):.3f} -> "
           f"{np.median(refined):.3f}); windows better {100 * np.mean(refined < geometry):.1f}%, scenes better "
           f"{np.sum(by_r < by_g)} of {len(names)}")

@@ -33,7 +33,7 @@ START, END = "<!-- summary:start (python docs/readme_tables.py) -->", "<!-- summ
 FINDINGS_START, FINDINGS_END = "<!-- findings:start (python docs/readme_tables.py) -->", "<!-- findings:end -->"
 
 #: The rows shown, by board label, in this order.
-ROWS = ("True-camera reference", "RigPose", "WindowRigPose", "WindowRigPose (shared GPS + rig check)", "EgoPinhole", "CalibratedPinhole", "HomographyCV", "OOSTraj",
+ROWS = ("True-camera reference", "RigPose", "WindowRigPose", "WindowRigPose (shared GPS + rig check)", "RigRefine", "EgoPinhole", "CalibratedPinhole", "HomographyCV", "OOSTraj",
         "OOSTraj (projective VPP) (paper's inputs)", "MeanBox", "ContextMean", "NearestContext",
         "RigPose (control: shuffled target)")
 

@@ -37,6 +37,7 @@ line, as does a checkpoint of a static camera asked for a moving camera's window
 from __future__ import annotations
 
 import copy
+import io
 import json
 import math
 import time
@@ -296,7 +297,8 @@ class RigRefine:
         ctypes = np.where(mask, inputs.context_type, "pedestrian").astype(str)
         box = inputs.context_box.astype(np.float64)[:, :, ::k]
         gps = to_local(pose, inputs.context_sensor.astype(np.float64)[:, :, ::k])
-        reach = np.vectorize(lambda t: base.reach.get(t, 0.0), otypes=[np.float64])(ctypes)
+        kinds, idx = np.unique(ctypes, return_inverse=True)
+        reach = np.array([base.reach.get(t, 0.0) for t in kinds])[idx.reshape(ctypes.shape)]
         cast = base._cast(box, np.broadcast_to(reach[:, :, None], box.shape[:-1]), K, rig)
         present = (mask[:, :, None] & (box[..., 2] > 0) & (box[..., 3] > 0)).astype(np.float32)
         cast_ok = (np.isfinite(cast).all(-1) & (present > 0)).astype(np.float32)
@@ -638,7 +640,7 @@ class RigRefine:
         d = Path(directory)
         (d / "base").mkdir(parents=True, exist_ok=True)
         self.base.save(d / "base")
-        buf = __import__("io").BytesIO()
+        buf = io.BytesIO()
         torch.save({k: v.detach().cpu() for k, v in self.net.state_dict().items()}, buf)
         write_bytes_atomic(d / "weights.pt", buf.getvalue())
         state = {"camera": "static", "shape": self.shape, "base": self.base_config, "primary_bias": self.primary_bias,

@@ -34,13 +34,14 @@ def _sums(pred, truth) -> np.ndarray:
     return M.mse_d(pred.denoised_box, truth.box_obs) + M.mse_p(pred.denoised_box, fut, truth.box_obs, truth.box_future)
 
 
-def _headings(model, inputs, truth) -> tuple[np.ndarray, np.ndarray]:
-    """(B,) the geometric and the refined camera heading's error against the true camera, rad."""
+def _headings(model, inputs, truth) -> tuple[np.ndarray, np.ndarray, object]:
+    """(B,) the geometric and the refined camera heading's error against the true camera, rad,
+    and the windows' features (reused below: casting them is the slow part)."""
     f = model.features(inputs)
     yaw = np.where(f.valid, f.pose[:, 2], np.nan)
     true = decompose_cameras(np.asarray(truth.camera_P[:, 0], np.float64))["yaw"]
     wrap = lambda a: np.abs(np.angle(np.exp(1j * a)))   # noqa: E731
-    return wrap(yaw - true), wrap(yaw - model.turns(f) - true)
+    return wrap(yaw - true), wrap(yaw - model.turns(f) - true), f
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,10 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(0)
     idx = np.sort(rng.choice(len(task.train), min(args.train_windows, len(task.train)), replace=False))
     heads = {"training windows (scenes the fit saw)": _headings(model, take_windows(task.train.inputs, idx),
-                                                                take_windows(task.train.truth, idx))}
+                                                                take_windows(task.train.truth, idx))[:2]}
     t0 = time.perf_counter()
     inp, truth = task.test.inputs, task.test.truth
-    heads["test windows (held-out maps)"] = _headings(model, inp, truth)
+    before, after, f = _headings(model, inp, truth)
+    heads["test windows (held-out maps)"] = (before, after)
     refined = _sums(model.predict(inp), truth)
     shrink, model.shrink = model.shrink, 0.0
     geo = model.predict(inp)
@@ -88,7 +90,6 @@ def main(argv: list[str] | None = None) -> int:
     oracle = M.mse_d(den, truth.box_obs) + M.mse_p(den, fut, truth.box_obs, truth.box_future)
     print(f"  the geometry with each test scene's median horizontal error taken off (an oracle): SUM {oracle.mean():.3f}")
     # the test SUM at every shrinkage the cross-fit chose among, beside its held-out scenes' score
-    f = model.features(inp)
     obs, future = np.nan_to_num(truth.box_obs.astype(np.float32)), np.nan_to_num(truth.box_future.astype(np.float32))
     line = []
     for a in SHRINKS:
